@@ -1,0 +1,292 @@
+//! The fused stream–collide kernel (pull scheme, two population arrays).
+//!
+//! For each fluid node x and velocity i: fᵢ(x) ← fᵢ*(x − eᵢ) from the source array, or, when
+//! x − eᵢ is a wall or a solid node, the half-way bounce-back fᵢ(x) ← f_ī*(x). Then the node
+//! collides (see [`crate::collision`]) and its post-collision populations are written to the
+//! destination array. Storage is structure of arrays: population i of node n at `i·N + n`.
+//!
+//! Bulk runs are processed `L` nodes at a time; the lane count follows the SIMD width detected
+//! at start-up (AVX-512: 8, AVX2: 4, otherwise 2), with the same arithmetic in every case.
+
+use rayon::prelude::*;
+
+use crate::collision::{Relaxation, collide};
+use crate::d3q19::{E, OPP, Q};
+use crate::lanes::Lanes;
+use crate::plan::{NO_ROW, Plan, RowPlan, population_stride};
+
+/// A force density F (per lattice cell) to apply at each node.
+pub trait ForceDensity: Sync {
+    /// The force at nodes `node .. node + L` (consecutive along x), per axis and lane.
+    fn at<const L: usize>(&self, node: usize) -> [Lanes<L>; 3];
+}
+
+/// The same force at every node (a body force).
+#[derive(Debug, Clone, Copy)]
+pub struct UniformForce(pub [f64; 3]);
+
+impl ForceDensity for UniformForce {
+    #[inline(always)]
+    fn at<const L: usize>(&self, _node: usize) -> [Lanes<L>; 3] {
+        [Lanes::splat(self.0[0]), Lanes::splat(self.0[1]), Lanes::splat(self.0[2])]
+    }
+}
+
+/// SIMD capability used by the kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Simd {
+    /// 512-bit vectors (8 f64 lanes).
+    Avx512,
+    /// 256-bit vectors with FMA available (4 f64 lanes).
+    Avx2,
+    /// Baseline (2 f64 lanes, SSE2 on x86-64).
+    Baseline,
+}
+
+impl Simd {
+    /// The widest SIMD level this CPU supports.
+    pub fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Baseline
+    }
+}
+
+/// Raw pointer to an array written by several threads at disjoint places.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f64);
+// SAFETY: every row of the lattice is written by exactly one task (see `stream_collide`).
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+/// Destination of the macroscopic moments (ρ, uₓ, u_y, u_z), one array each of N nodes.
+pub struct MomentsOut<'a> {
+    /// ρ per node.
+    pub rho: &'a mut [f64],
+    /// uₓ per node.
+    pub ux: &'a mut [f64],
+    /// u_y per node.
+    pub uy: &'a mut [f64],
+    /// u_z per node.
+    pub uz: &'a mut [f64],
+}
+
+struct Ctx<'a, F> {
+    plan: &'a Plan,
+    nx: usize,
+    n: usize,
+    stride: usize,
+    src: &'a [f64],
+    dst: SharedMut,
+    moments: [SharedMut; 4],
+    force: &'a F,
+    relax: Relaxation,
+}
+
+/// What a step does at each node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Operation {
+    /// Stream and collide (the LBM step).
+    StreamCollide,
+    /// Stream only, no arithmetic: the "copy ceiling" of the benchmark.
+    StreamOnly,
+}
+
+/// One time step: streams `src` into `dst` and collides, over all fluid nodes, in parallel
+/// on the current rayon pool. With `moments`, ρ and u of every fluid node are stored too.
+///
+/// `src` and `dst` hold 19 population arrays of `population_stride(N)` f64 each (N = nodes of
+/// the lattice `plan` was built for): population i of node k at `i·stride + k`.
+///
+/// # Panics
+/// If the array lengths do not match the plan (a programming error, not an input error).
+#[allow(clippy::too_many_arguments)]
+pub fn stream_collide<F: ForceDensity>(
+    plan: &Plan,
+    nx: usize,
+    n: usize,
+    src: &[f64],
+    dst: &mut [f64],
+    moments: Option<MomentsOut<'_>>,
+    force: &F,
+    relax: Relaxation,
+    op: Operation,
+    simd: Simd,
+) {
+    let stride = population_stride(n);
+    assert_eq!(src.len(), Q * stride, "source populations");
+    assert_eq!(dst.len(), Q * stride, "destination populations");
+    assert_eq!(plan.wall_links.len(), n, "plan built for another lattice");
+    let with_moments = moments.is_some();
+    let moments = match moments {
+        Some(m) => {
+            assert!(m.rho.len() == n && m.ux.len() == n && m.uy.len() == n && m.uz.len() == n);
+            [
+                SharedMut(m.rho.as_mut_ptr()),
+                SharedMut(m.ux.as_mut_ptr()),
+                SharedMut(m.uy.as_mut_ptr()),
+                SharedMut(m.uz.as_mut_ptr()),
+            ]
+        }
+        None => [SharedMut(std::ptr::null_mut()); 4],
+    };
+    let ctx = Ctx { plan, nx, n, stride, src, dst: SharedMut(dst.as_mut_ptr()), moments, force, relax };
+    let min_rows = (4096 / nx.max(1)).max(1);
+    plan.rows.par_iter().with_min_len(min_rows).for_each(|row| {
+        // SAFETY: rows are disjoint; every index touched was validated when the plan was built;
+        // the SIMD variants are only called when `Simd::detect` found the feature.
+        unsafe {
+            match (op, with_moments) {
+                (Operation::StreamCollide, false) => dispatch::<true, false, F>(&ctx, row, simd),
+                (Operation::StreamCollide, true) => dispatch::<true, true, F>(&ctx, row, simd),
+                (Operation::StreamOnly, _) => dispatch::<false, false, F>(&ctx, row, simd),
+            }
+        }
+    });
+}
+
+#[inline(always)]
+unsafe fn dispatch<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+    simd: Simd,
+) {
+    unsafe {
+        match simd {
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => row_avx512::<COLLIDE, MOMENTS, F>(ctx, row),
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => row_avx2::<COLLIDE, MOMENTS, F>(ctx, row),
+            _ => update_row::<2, COLLIDE, MOMENTS, F>(ctx, row),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn row_avx512<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+) {
+    unsafe { update_row::<8, COLLIDE, MOMENTS, F>(ctx, row) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn row_avx2<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+) {
+    unsafe { update_row::<4, COLLIDE, MOMENTS, F>(ctx, row) }
+}
+
+#[inline(always)]
+unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+) {
+    let nx = ctx.nx;
+    let row_base = row.row as usize * nx;
+    // Offset of population i's pull source for x = 0: i·N + source_row·nx − eᵢₓ.
+    let mut source = [0isize; Q];
+    for i in 0..Q {
+        if row.source_rows[i] != NO_ROW {
+            source[i] = (i * ctx.stride + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
+        }
+    }
+    for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
+        let (x0, x1) = (run.x0 as usize, run.x1 as usize);
+        if run.bulk {
+            let mut x = x0;
+            while x + L <= x1 {
+                unsafe { bulk_nodes::<L, COLLIDE, MOMENTS, F>(ctx, &source, row_base, x) };
+                x += L;
+            }
+            while x < x1 {
+                unsafe { bulk_nodes::<1, COLLIDE, MOMENTS, F>(ctx, &source, row_base, x) };
+                x += 1;
+            }
+        } else {
+            for x in x0..x1 {
+                unsafe { boundary_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x) };
+            }
+        }
+    }
+}
+
+/// `L` bulk nodes starting at x: every pull source is a fluid node at a fixed offset.
+#[inline(always)]
+unsafe fn bulk_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    source: &[isize; Q],
+    row_base: usize,
+    x: usize,
+) {
+    let mut f = [Lanes([0.0f64; L]); Q];
+    let src = ctx.src.as_ptr();
+    for i in 0..Q {
+        // SAFETY: bulk nodes have all 18 sources inside the lattice (checked by `Plan::new`).
+        f[i] = unsafe { (src.offset(source[i] + x as isize) as *const Lanes<L>).read_unaligned() };
+    }
+    unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x) };
+}
+
+/// One boundary node: links marked in the plan bounce back, the others are pulled, wrapping a
+/// periodic x edge.
+#[inline(always)]
+unsafe fn boundary_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+    row_base: usize,
+    x: usize,
+) {
+    let node = row_base + x;
+    let n = ctx.stride;
+    let nx = ctx.nx as isize;
+    let mask = ctx.plan.wall_links[node];
+    let mut f = [Lanes([0.0f64; 1]); Q];
+    f[0].0[0] = ctx.src[node];
+    for i in 1..Q {
+        f[i].0[0] = if mask & (1 << i) != 0 {
+            ctx.src[OPP[i] * n + node]
+        } else {
+            let sx = (x as isize - E[i][0] as isize).rem_euclid(nx) as usize;
+            ctx.src[i * n + row.source_rows[i] as usize * ctx.nx + sx]
+        };
+    }
+    unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node) };
+}
+
+/// Collides (if asked) and stores `L` nodes starting at `node`.
+#[inline(always)]
+unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    f: &mut [Lanes<L>; Q],
+    node: usize,
+) {
+    if COLLIDE {
+        let force = ctx.force.at::<L>(node);
+        let m = collide(f, &force, ctx.relax);
+        if MOMENTS {
+            let values = [&m.rho, &m.u[0], &m.u[1], &m.u[2]];
+            for (out, v) in ctx.moments.iter().zip(values) {
+                for (l, x) in v.iter().enumerate() {
+                    // SAFETY: node + l < N and this row is written by this task only.
+                    unsafe { *out.0.add(node + l) = *x };
+                }
+            }
+        }
+    }
+    let dst = ctx.dst.0;
+    for (i, fi) in f.iter().enumerate() {
+        // SAFETY: node + L ≤ N and this row is written by this task only.
+        unsafe { (dst.add(i * ctx.stride + node) as *mut Lanes<L>).write_unaligned(*fi) };
+    }
+}

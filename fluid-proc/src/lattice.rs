@@ -1,0 +1,94 @@
+//! The lattice: its extent, which axes are periodic, and which nodes are solid.
+//!
+//! Node (x, y, z) has index (z·ny + y)·nx + x: x is the fastest axis, so a z-y row of nodes is
+//! contiguous, matching the (z, y, x) field layout of the output.
+
+use protocol::scene::{Axis, Scene, opening_width};
+
+/// Extent, periodicity and solid mask of a lattice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lattice {
+    /// Nodes along x (width W).
+    pub nx: usize,
+    /// Nodes along y (height H).
+    pub ny: usize,
+    /// Nodes along z (length L, flow direction).
+    pub nz: usize,
+    /// Periodic axes (x, y, z); a non-periodic axis is closed by half-way bounce-back walls.
+    pub periodic: [bool; 3],
+    /// `true` for solid nodes (constriction blocks), indexed by node.
+    pub solid: Vec<bool>,
+}
+
+impl Lattice {
+    /// An open box of nx × ny × nz fluid nodes.
+    pub fn open_box(nx: usize, ny: usize, nz: usize, periodic: [bool; 3]) -> Lattice {
+        Lattice { nx, ny, nz, periodic, solid: vec![false; nx * ny * nz] }
+    }
+
+    /// The lattice of a validated scene: channel plus constriction blocks (opening centred in x).
+    pub fn from_scene(scene: &Scene) -> Lattice {
+        let g = &scene.geometry;
+        let periodic = [
+            g.periodic.contains(&Axis::X),
+            g.periodic.contains(&Axis::Y),
+            g.periodic.contains(&Axis::Z),
+        ];
+        let mut lattice = Lattice::open_box(g.width, g.height, g.length, periodic);
+        if let (Some(c), Ok(Some(d))) = (&g.constriction, opening_width(scene)) {
+            let left = (g.width - d) / 2;
+            for z in c.start..c.start + c.length {
+                for y in 0..g.height {
+                    for x in (0..left).chain(left + d..g.width) {
+                        let i = lattice.index(x, y, z);
+                        lattice.solid[i] = true;
+                    }
+                }
+            }
+        }
+        lattice
+    }
+
+    /// Number of nodes nx·ny·nz.
+    pub fn len(&self) -> usize {
+        self.nx * self.ny * self.nz
+    }
+
+    /// `true` if the lattice has no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Linear index of node (x, y, z).
+    #[inline]
+    pub fn index(&self, x: usize, y: usize, z: usize) -> usize {
+        (z * self.ny + y) * self.nx + x
+    }
+
+    /// Number of fluid (non-solid) nodes.
+    pub fn fluid_count(&self) -> usize {
+        self.solid.iter().filter(|s| !**s).count()
+    }
+
+    /// The node reached from (x, y, z) by the offset (dx, dy, dz), wrapping periodic axes;
+    /// `None` if that crosses a wall or lands on a solid node.
+    pub fn neighbour(&self, x: usize, y: usize, z: usize, d: [i32; 3]) -> Option<usize> {
+        let x = wrap(x, d[0], self.nx, self.periodic[0])?;
+        let y = wrap(y, d[1], self.ny, self.periodic[1])?;
+        let z = wrap(z, d[2], self.nz, self.periodic[2])?;
+        let i = self.index(x, y, z);
+        (!self.solid[i]).then_some(i)
+    }
+}
+
+/// Coordinate c + d on an axis of n nodes: wrapped if periodic, `None` if outside otherwise.
+pub fn wrap(c: usize, d: i32, n: usize, periodic: bool) -> Option<usize> {
+    let v = c as i64 + d as i64;
+    if (0..n as i64).contains(&v) {
+        Some(v as usize)
+    } else if periodic {
+        Some(v.rem_euclid(n as i64) as usize)
+    } else {
+        None
+    }
+}

@@ -1,0 +1,323 @@
+//! The fluid solver: populations, plan and time stepping of one lattice.
+
+use protocol::scene::Scene;
+
+use crate::collision::Relaxation;
+use crate::d3q19::{E, Q, W};
+use crate::kernel::{MomentsOut, Operation, Simd, UniformForce, stream_collide};
+use crate::lattice::Lattice;
+use crate::plan::{Plan, population_stride};
+
+/// Errors of the fluid solver set-up.
+#[derive(Debug, thiserror::Error)]
+pub enum FluidError {
+    /// The rayon thread pool could not be built.
+    #[error("cannot start {threads} fluid threads: {source}")]
+    Threads {
+        /// Requested thread count.
+        threads: usize,
+        /// The underlying error.
+        source: rayon::ThreadPoolBuildError,
+    },
+    /// The lattice has no fluid node.
+    #[error("the lattice has no fluid node: the constriction closes the whole channel")]
+    NoFluid,
+    /// The state went non-finite.
+    #[error("fluid unstable at step {step}: {quantity} is {value} at node (x={x}, y={y}, z={z})")]
+    Unstable {
+        /// Step of the diagnosis.
+        step: u64,
+        /// The quantity that went wrong.
+        quantity: &'static str,
+        /// Its value.
+        value: f64,
+        /// Node coordinates.
+        x: usize,
+        /// Node coordinates.
+        y: usize,
+        /// Node coordinates.
+        z: usize,
+    },
+}
+
+/// Status figures of the fluid at one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FluidStatus {
+    /// Time step the figures belong to.
+    pub step: u64,
+    /// M = Σ ρ over fluid nodes (conserved exactly by the scheme).
+    pub mass: f64,
+    /// max |u| over fluid nodes.
+    pub max_speed: f64,
+    /// Q = (1/L) Σ u_z over fluid nodes: mean volumetric flow rate through a cross-section.
+    pub flow_rate: f64,
+}
+
+/// The macroscopic fields of the last step that stored them.
+#[derive(Debug, Clone, Default)]
+pub struct Moments {
+    /// ρ per node (0 at solid nodes).
+    pub rho: Vec<f64>,
+    /// uₓ per node.
+    pub ux: Vec<f64>,
+    /// u_y per node.
+    pub uy: Vec<f64>,
+    /// u_z per node.
+    pub uz: Vec<f64>,
+    /// Step the fields belong to.
+    pub step: u64,
+}
+
+/// A D3Q19 lattice Boltzmann fluid with Guo forcing and half-way bounce-back.
+pub struct FluidSolver {
+    lattice: Lattice,
+    plan: Plan,
+    current: Vec<f64>,
+    next: Vec<f64>,
+    moments: Moments,
+    relax: Relaxation,
+    body_force: [f64; 3],
+    step: u64,
+    pool: rayon::ThreadPool,
+    simd: Simd,
+}
+
+impl FluidSolver {
+    /// A fluid at rest with density `rho0` on `lattice`, using `threads` threads (0 = all cores).
+    pub fn new(
+        lattice: Lattice,
+        relax: Relaxation,
+        body_force: [f64; 3],
+        rho0: f64,
+        threads: usize,
+    ) -> Result<FluidSolver, FluidError> {
+        let plan = Plan::new(&lattice);
+        if plan.fluid_nodes == 0 {
+            return Err(FluidError::NoFluid);
+        }
+        let n = lattice.len();
+        let stride = population_stride(n);
+        let mut current = vec![0.0; Q * stride];
+        for (node, solid) in lattice.solid.iter().enumerate() {
+            if !solid {
+                for i in 0..Q {
+                    current[i * stride + node] = W[i] * rho0;
+                }
+            }
+        }
+        let next = current.clone();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("fluid-{i}"))
+            .build()
+            .map_err(|source| FluidError::Threads { threads, source })?;
+        let mut moments = Moments {
+            rho: vec![0.0; n],
+            ux: vec![0.0; n],
+            uy: vec![0.0; n],
+            uz: vec![0.0; n],
+            step: 0,
+        };
+        for (node, solid) in lattice.solid.iter().enumerate() {
+            if !solid {
+                moments.rho[node] = rho0;
+            }
+        }
+        Ok(FluidSolver {
+            lattice,
+            plan,
+            current,
+            next,
+            moments,
+            relax,
+            body_force,
+            step: 0,
+            pool,
+            simd: Simd::detect(),
+        })
+    }
+
+    /// The solver of a validated scene.
+    pub fn from_scene(scene: &Scene, threads: usize) -> Result<FluidSolver, FluidError> {
+        FluidSolver::new(
+            Lattice::from_scene(scene),
+            Relaxation::of(&scene.fluid),
+            scene.fluid.body_force,
+            scene.fluid.density,
+            threads,
+        )
+    }
+
+    /// The lattice.
+    pub fn lattice(&self) -> &Lattice {
+        &self.lattice
+    }
+
+    /// Number of fluid nodes updated per step.
+    pub fn fluid_nodes(&self) -> usize {
+        self.plan.fluid_nodes
+    }
+
+    /// Steps done so far.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    /// Threads of the solver's pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// The SIMD level the kernel uses.
+    pub fn simd(&self) -> Simd {
+        self.simd
+    }
+
+    /// Overrides the SIMD level (for benchmarks and tests; must be supported by the CPU).
+    pub fn set_simd(&mut self, simd: Simd) {
+        if simd == Simd::Baseline || simd == Simd::detect() || (simd == Simd::Avx2 && Simd::detect() == Simd::Avx512) {
+            self.simd = simd;
+        }
+    }
+
+    /// Distance between population arrays: population i of node k is at `i·stride + k`.
+    pub fn stride(&self) -> usize {
+        population_stride(self.lattice.len())
+    }
+
+    /// Post-collision populations of the last step, at `i·stride + node`.
+    pub fn populations(&self) -> &[f64] {
+        &self.current
+    }
+
+    /// Mutable populations, to set an initial state (`i·stride + node`; solid nodes are ignored).
+    pub fn populations_mut(&mut self) -> &mut [f64] {
+        &mut self.current
+    }
+
+    /// Advances one step; with `store_moments`, ρ and u of this step are kept in [`Self::moments`].
+    pub fn advance(&mut self, store_moments: bool) {
+        self.run(Operation::StreamCollide, store_moments);
+    }
+
+    /// One step of pull streaming without collision (the copy ceiling of the benchmark).
+    pub fn stream_only(&mut self) {
+        self.run(Operation::StreamOnly, false);
+    }
+
+    fn run(&mut self, op: Operation, store_moments: bool) {
+        let n = self.lattice.len();
+        let nx = self.lattice.nx;
+        let force = UniformForce(self.body_force);
+        let (plan, src, dst, relax, simd) = (&self.plan, &self.current, &mut self.next, self.relax, self.simd);
+        let moments = store_moments.then(|| MomentsOut {
+            rho: &mut self.moments.rho,
+            ux: &mut self.moments.ux,
+            uy: &mut self.moments.uy,
+            uz: &mut self.moments.uz,
+        });
+        self.pool.install(|| stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd));
+        std::mem::swap(&mut self.current, &mut self.next);
+        self.step += 1;
+        if store_moments {
+            self.moments.step = self.step;
+        }
+    }
+
+    /// Advances `steps` steps, storing the moments at the last one.
+    pub fn advance_by(&mut self, steps: u64) {
+        for k in 0..steps {
+            self.advance(k + 1 == steps);
+        }
+    }
+
+    /// The moments stored by the last step that asked for them.
+    pub fn moments(&self) -> &Moments {
+        &self.moments
+    }
+
+    /// M = Σ fᵢ over all fluid nodes and velocities, summed node-wise then pairwise per row.
+    pub fn mass(&self) -> f64 {
+        let n = self.stride();
+        let mut total = 0.0;
+        let mut row_sum;
+        for z in 0..self.lattice.nz {
+            for y in 0..self.lattice.ny {
+                row_sum = 0.0;
+                for x in 0..self.lattice.nx {
+                    let node = self.lattice.index(x, y, z);
+                    if !self.lattice.solid[node] {
+                        let mut s = 0.0;
+                        for i in 0..Q {
+                            s += self.current[i * n + node];
+                        }
+                        row_sum += s;
+                    }
+                }
+                total += row_sum;
+            }
+        }
+        total
+    }
+
+    /// Status from the stored moments (call after a step that stored them), or a diagnosis of
+    /// the first non-finite or non-positive value.
+    pub fn status(&self) -> Result<FluidStatus, FluidError> {
+        let m = &self.moments;
+        let mut max_speed2: f64 = 0.0;
+        let mut sum_uz = 0.0;
+        for (node, solid) in self.lattice.solid.iter().enumerate() {
+            if *solid {
+                continue;
+            }
+            let (r, ux, uy, uz) = (m.rho[node], m.ux[node], m.uy[node], m.uz[node]);
+            let s2 = ux * ux + uy * uy + uz * uz;
+            if !(r.is_finite() && r > 0.0) || !s2.is_finite() {
+                let (quantity, value) = if !(r.is_finite() && r > 0.0) { ("density", r) } else { ("speed", s2.sqrt()) };
+                let nx = self.lattice.nx;
+                let ny = self.lattice.ny;
+                return Err(FluidError::Unstable {
+                    step: m.step,
+                    quantity,
+                    value,
+                    x: node % nx,
+                    y: (node / nx) % ny,
+                    z: node / (nx * ny),
+                });
+            }
+            max_speed2 = max_speed2.max(s2);
+            sum_uz += uz;
+        }
+        Ok(FluidStatus {
+            step: m.step,
+            mass: self.mass(),
+            max_speed: max_speed2.sqrt(),
+            flow_rate: sum_uz / self.lattice.nz as f64,
+        })
+    }
+
+    /// Total momentum Σ fᵢ eᵢ of the stored (post-collision) populations.
+    pub fn momentum(&self) -> [f64; 3] {
+        let n = self.lattice.len();
+        let stride = self.stride();
+        let mut j = [0.0; 3];
+        for i in 1..Q {
+            let s: f64 = self.current[i * stride..i * stride + n].iter().sum();
+            for a in 0..3 {
+                j[a] += s * E[i][a] as f64;
+            }
+        }
+        j
+    }
+
+    /// Writes the stored moments interleaved per node as (uₓ, u_y, u_z, ρ), node order (z, y, x).
+    pub fn write_fields(&self, out: &mut [f64]) {
+        let m = &self.moments;
+        for (node, chunk) in out.chunks_exact_mut(4).enumerate().take(self.lattice.len()) {
+            chunk[0] = m.ux[node];
+            chunk[1] = m.uy[node];
+            chunk[2] = m.uz[node];
+            chunk[3] = m.rho[node];
+        }
+    }
+}

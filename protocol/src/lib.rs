@@ -1,0 +1,5 @@
+//! The clogsim contract: the scene format every participant reads, and the services and
+//! message layouts through which participants and the coordinator talk.
+
+pub mod duct;
+pub mod scene;

@@ -1,0 +1,142 @@
+//! The derived numbers of SPEC.md §1, computed from a scene: viscosity, nominal and estimated
+//! real speeds, Reynolds and capillary numbers, lattice size and memory.
+
+use std::fmt;
+
+use super::model::Scene;
+use super::validate::opening_width;
+use crate::duct::Duct;
+
+/// Bytes per lattice node held by the fluid solver: two f64 population sets (19 each), the
+/// macroscopic fields ρ, u (4 f64) and the node-type tables (≈ 8 bytes).
+pub const FLUID_BYTES_PER_NODE: usize = 2 * 19 * 8 + 4 * 8 + 8;
+
+/// Numbers derived from a scene (lattice units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Derived {
+    /// ν = (τ − ½)/3: kinematic viscosity.
+    pub viscosity: f64,
+    /// u_max = f_z W²/(8ρν): the paper's nominal speed (plane Poiseuille across the width).
+    pub nominal_speed: f64,
+    /// γ̇ = 4 u_max / W: nominal wall shear rate.
+    pub shear_rate: f64,
+    /// Re = u_max r/ν (capsule radius r), if the scene has capsules.
+    pub reynolds: Option<f64>,
+    /// κ_s: surface shear modulus (given, or from Ca = ρνrγ̇/κ_s).
+    pub shear_modulus: Option<f64>,
+    /// Ca = ρνrγ̇/κ_s (given, or from κ_s).
+    pub capillary_number: Option<f64>,
+    /// Centre-line speed of the empty W × H duct (SPEC.md §5 series).
+    pub duct_centre_speed: f64,
+    /// Mean speed of the empty W × H duct.
+    pub duct_mean_speed: f64,
+    /// D: opening width of the constriction, if any.
+    pub opening: Option<usize>,
+    /// Estimated mean speed upstream of the constriction: the duct sections W × H and D × H in
+    /// series (Q = f L / (μ Σ Lᵢ/kᵢ), entrance losses ignored), if there is a constriction.
+    pub constricted_mean_speed: Option<f64>,
+    /// Lattice nodes W·H·L.
+    pub nodes: usize,
+    /// Nodes covered by the constriction blocks.
+    pub solid_nodes: usize,
+    /// Approximate memory of the fluid solver in bytes.
+    pub fluid_memory_bytes: usize,
+    /// Membrane nodes per capsule (10·4^level + 2) and in all, if capsules.
+    pub membrane_nodes: Option<(usize, usize)>,
+    /// Steps for the mean flow to travel the channel length once (flow-through time).
+    pub flow_through_steps: f64,
+}
+
+impl Derived {
+    /// Computes the derived numbers of a validated scene.
+    pub fn of(scene: &Scene) -> Derived {
+        let g = &scene.geometry;
+        let f = &scene.fluid;
+        let nu = (f.tau - 0.5) / 3.0;
+        let mu = f.density * nu;
+        let fz = f.body_force[2];
+        let w = g.width as f64;
+        let h = g.height as f64;
+        let nominal_speed = fz * w * w / (8.0 * mu);
+        let shear_rate = 4.0 * nominal_speed / w;
+        let duct = Duct { half_x: w / 2.0, half_y: h / 2.0, force: fz, viscosity: mu };
+        let (mut reynolds, mut shear_modulus, mut capillary_number, mut membrane_nodes) =
+            (None, None, None, None);
+        if let Some(c) = &scene.capsules {
+            reynolds = Some(nominal_speed * c.radius / nu);
+            let scale = f.density * nu * c.radius * shear_rate;
+            match (c.capillary_number, c.shear_modulus) {
+                (Some(ca), _) => {
+                    capillary_number = Some(ca);
+                    shear_modulus = Some(scale / ca);
+                }
+                (None, Some(ks)) => {
+                    shear_modulus = Some(ks);
+                    capillary_number = Some(scale / ks);
+                }
+                (None, None) => {}
+            }
+            let per = 10 * 4usize.pow(c.mesh_level) + 2;
+            membrane_nodes = Some((per, per * c.count));
+        }
+        let opening = opening_width(scene).ok().flatten();
+        let nodes = g.length * g.width * g.height;
+        let mut solid_nodes = 0;
+        let mut constricted_mean_speed = None;
+        let mut mean_for_transit = duct.mean_velocity();
+        if let (Some(d), Some(c)) = (opening, &g.constriction) {
+            solid_nodes = (g.width - d) * g.height * c.length;
+            let k_wide = Duct::conductance(w / 2.0, h / 2.0);
+            let k_narrow = Duct::conductance(d as f64 / 2.0, h / 2.0);
+            let l_total = g.length as f64;
+            let l_narrow = c.length as f64;
+            let resistance = (l_total - l_narrow) / k_wide + l_narrow / k_narrow;
+            let q = fz * l_total / (mu * resistance);
+            let mean = q / (w * h);
+            constricted_mean_speed = Some(mean);
+            mean_for_transit = mean;
+        }
+        Derived {
+            viscosity: nu,
+            nominal_speed,
+            shear_rate,
+            reynolds,
+            shear_modulus,
+            capillary_number,
+            duct_centre_speed: duct.velocity(0.0, 0.0),
+            duct_mean_speed: duct.mean_velocity(),
+            opening,
+            constricted_mean_speed,
+            nodes,
+            solid_nodes,
+            fluid_memory_bytes: nodes * FLUID_BYTES_PER_NODE,
+            membrane_nodes,
+            flow_through_steps: g.length as f64 / mean_for_transit,
+        }
+    }
+}
+
+impl fmt::Display for Derived {
+    fn fmt(&self, out: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(out, "  kinematic viscosity   ν = (τ−½)/3          {:.6}", self.viscosity)?;
+        writeln!(out, "  nominal speed         u_max = f_z W²/(8ρν) {:.4e}", self.nominal_speed)?;
+        writeln!(out, "  nominal shear rate    γ̇ = 4 u_max/W        {:.4e}", self.shear_rate)?;
+        if let Some(re) = self.reynolds {
+            writeln!(out, "  Reynolds number       Re = u_max r/ν       {re:.4}")?;
+        }
+        if let (Some(ks), Some(ca)) = (self.shear_modulus, self.capillary_number) {
+            writeln!(out, "  shear modulus         κ_s (= G_s; E_s = 3κ_s) {ks:.4e}")?;
+            writeln!(out, "  capillary number      Ca = ρνrγ̇/κ_s        {ca:.4e}  (K = 1/Ca = {:.1})", 1.0 / ca)?;
+        }
+        writeln!(out, "  empty-duct speeds     centre {:.4e}, mean {:.4e}  (SPEC §5 series)", self.duct_centre_speed, self.duct_mean_speed)?;
+        if let (Some(d), Some(u)) = (self.opening, self.constricted_mean_speed) {
+            writeln!(out, "  constriction          D = {d} nodes; estimated mean speed upstream {u:.4e} (sections in series)")?;
+        }
+        writeln!(out, "  flow-through time     L/ū ≈ {:.3e} steps", self.flow_through_steps)?;
+        writeln!(out, "  lattice               {} nodes ({} solid, {} fluid)", self.nodes, self.solid_nodes, self.nodes - self.solid_nodes)?;
+        if let Some((per, all)) = self.membrane_nodes {
+            writeln!(out, "  membrane nodes        {per} per capsule, {all} in all")?;
+        }
+        write!(out, "  fluid memory          ≈ {:.1} MB (two f64 population sets + fields)", self.fluid_memory_bytes as f64 / 1e6)
+    }
+}

@@ -1,0 +1,11 @@
+//! The scene file format (TOML): model, loading with overrides, validation and derived numbers.
+
+mod derived;
+mod load;
+mod model;
+mod validate;
+
+pub use derived::{Derived, FLUID_BYTES_PER_NODE};
+pub use load::{FieldProblem, SceneError, load_scene, parse_scene, scene_to_toml};
+pub use model::*;
+pub use validate::{opening_width, validate};

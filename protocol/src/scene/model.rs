@@ -1,0 +1,241 @@
+//! The scene: everything one simulation needs, as read from a TOML file.
+//!
+//! All quantities are in lattice units (Δx = Δt = 1, ρ₀ = 1), with the symbols of SPEC.md.
+//! Axes: x across the channel (width W), y across its height (H), z along the flow (length L).
+
+use serde::{Deserialize, Serialize};
+
+/// One simulation scene (a `cases/*.toml` file after `--set` overrides).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Short name of the scene; defaults to the file stem.
+    #[serde(default)]
+    pub name: String,
+    /// Channel and constriction.
+    pub geometry: Geometry,
+    /// Lattice Boltzmann fluid.
+    pub fluid: Fluid,
+    /// Capsules; absent for a pure-fluid scene (then no membrane process is started).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capsules: Option<Capsules>,
+    /// Run control: steps, stop rules, output.
+    pub run: RunControl,
+}
+
+/// A lattice axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// Across the channel width W.
+    X,
+    /// Across the channel height H.
+    Y,
+    /// Along the flow, channel length L.
+    Z,
+}
+
+/// The channel: a box of W × H × L fluid nodes with no-slip walls half a node outside the
+/// outermost nodes on every non-periodic side, and an optional constriction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// L: number of lattice nodes along z (flow direction).
+    pub length: usize,
+    /// W: number of lattice nodes along x.
+    pub width: usize,
+    /// H: number of lattice nodes along y.
+    pub height: usize,
+    /// Periodic axes; every other axis is bounded by half-way bounce-back walls. Must contain `z`.
+    #[serde(default = "default_periodic")]
+    pub periodic: Vec<Axis>,
+    /// The constriction: two solid blocks leaving an opening of width D centred in x.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constriction: Option<Constriction>,
+}
+
+fn default_periodic() -> Vec<Axis> {
+    vec![Axis::Z]
+}
+
+/// The constriction (SPEC.md §1): an abrupt 90° step. Two solid blocks fill
+/// z ∈ [start, start + length) except an opening of width D centred in x; the full height stays open.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Constriction {
+    /// L_in: first node index (along z) of the blocks.
+    pub start: usize,
+    /// L_obst: number of nodes along z covered by the blocks.
+    pub length: usize,
+    /// D: opening width in lattice nodes. Give this or `width_ratio`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<usize>,
+    /// D/d: opening width over capsule diameter d = 2r (needs `[capsules]`). Give this or `width`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width_ratio: Option<f64>,
+}
+
+/// Collision operator of the lattice Boltzmann fluid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CollisionModel {
+    /// Single relaxation time (the paper's choice).
+    Bgk,
+    /// Two relaxation times; with magic parameter Λ = 3/16 the bounce-back wall sits exactly
+    /// half-way whatever τ.
+    Trt,
+}
+
+/// The fluid (SPEC.md §2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fluid {
+    /// τ: relaxation time; kinematic viscosity ν = (τ − ½)/3. Must exceed ½.
+    pub tau: f64,
+    /// f: body force density (force per lattice cell), applied everywhere in the fluid.
+    pub body_force: [f64; 3],
+    /// Collision operator.
+    #[serde(default = "default_collision")]
+    pub collision: CollisionModel,
+    /// Λ: TRT magic parameter (τ⁺ − ½)(τ⁻ − ½); used only with `collision = "trt"`.
+    #[serde(default = "default_trt_magic")]
+    pub trt_magic: f64,
+    /// ρ₀: initial (and reference) density.
+    #[serde(default = "default_density")]
+    pub density: f64,
+}
+
+fn default_collision() -> CollisionModel {
+    CollisionModel::Bgk
+}
+fn default_trt_magic() -> f64 {
+    3.0 / 16.0
+}
+fn default_density() -> f64 {
+    1.0
+}
+
+/// Membrane constitutive law (SPEC.md §3), with κ_s the surface shear modulus G_s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MembraneModel {
+    /// E_s = (κ_s/2) ∫ [I₁ − 1 + 1/(I₂+1)] dA (the paper's form).
+    NeoHookean,
+    /// W = (κ_s/4)(I₁² + 2I₁ − 2I₂ + C I₂²).
+    Skalak,
+}
+
+/// The capsules: monodisperse spheres meshed as icospheres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Capsules {
+    /// N: number of capsules.
+    pub count: usize,
+    /// r: capsule radius at rest (d = 2r).
+    pub radius: f64,
+    /// Icosphere subdivision level (3 → 1280 triangles, 642 nodes: the paper's mesh).
+    #[serde(default = "default_mesh_level")]
+    pub mesh_level: u32,
+    /// Constitutive law of the membrane.
+    #[serde(default = "default_membrane_model")]
+    pub model: MembraneModel,
+    /// Ca = ρ ν r γ̇ / κ_s. Give this or `shear_modulus`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capillary_number: Option<f64>,
+    /// κ_s: surface shear modulus (= G_s; the literature's E_s = 3κ_s). Give this or `capillary_number`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shear_modulus: Option<f64>,
+    /// C: Skalak area-dilation parameter; used only with `model = "skalak"`.
+    #[serde(default = "default_skalak_c")]
+    pub skalak_c: f64,
+    /// B = κ_b / (κ_s r²): dimensionless bending modulus; 0 switches bending off.
+    #[serde(default = "default_bending_ratio")]
+    pub bending_ratio: f64,
+    /// κ_v: volume modulus of E_v = (κ_v/2)(V − V₀)²/V₀. **[choice]**, provisional default.
+    #[serde(default = "default_volume_modulus")]
+    pub volume_modulus: f64,
+    /// ε̄: strength of the short-range repulsion F = ε̄[(1/d)² − (1/δ₀)²]. **[choice]**, provisional default.
+    #[serde(default = "default_repulsion_strength")]
+    pub repulsion_strength: f64,
+    /// δ₀: range of the repulsion.
+    #[serde(default = "default_repulsion_range")]
+    pub repulsion_range: f64,
+    /// Where and how the capsules are placed at the start.
+    pub placement: Placement,
+}
+
+fn default_mesh_level() -> u32 {
+    3
+}
+fn default_membrane_model() -> MembraneModel {
+    MembraneModel::NeoHookean
+}
+fn default_skalak_c() -> f64 {
+    1.0
+}
+fn default_bending_ratio() -> f64 {
+    0.01
+}
+fn default_volume_modulus() -> f64 {
+    1.0
+}
+fn default_repulsion_strength() -> f64 {
+    1.0e-4
+}
+fn default_repulsion_range() -> f64 {
+    1.0
+}
+
+/// Random, seeded, non-overlapping placement of the capsule centres in a slab of the channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Placement {
+    /// [z_min, z_max]: the slab (along z) in which capsules are placed, in lattice units.
+    pub region_z: [f64; 2],
+    /// Minimum surface-to-surface gap between capsules, and between capsules and walls.
+    #[serde(default = "default_min_gap")]
+    pub min_gap: f64,
+    /// Seed of the random arrangement.
+    pub seed: u64,
+}
+
+fn default_min_gap() -> f64 {
+    1.0
+}
+
+/// Run control.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunControl {
+    /// Maximum number of time steps.
+    pub steps: u64,
+    /// Stop early when the flow is steady: the relative change of the flow rate Q per time step,
+    /// measured over one status interval, falls below this value. Absent: run all `steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steady_tolerance: Option<f64>,
+    /// Steps between status records (step, mass, max |u|, flow rate) in the time series.
+    #[serde(default = "default_status_interval")]
+    pub status_interval: u64,
+    /// Steps between field snapshots (velocity, density); 0 = no periodic snapshots.
+    #[serde(default)]
+    pub field_interval: u64,
+    /// Write a field snapshot at the last step.
+    #[serde(default = "default_true")]
+    pub final_fields: bool,
+    /// Output directory (relative to the working directory); `clogsim run --out` overrides it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output: Option<String>,
+    /// Seconds without an answer after which a participant is declared hung.
+    #[serde(default = "default_stall_timeout")]
+    pub stall_timeout_s: f64,
+}
+
+fn default_status_interval() -> u64 {
+    100
+}
+fn default_true() -> bool {
+    true
+}
+fn default_stall_timeout() -> f64 {
+    60.0
+}
