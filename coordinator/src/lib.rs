@@ -1,1 +1,8 @@
+//! The clogsim coordinator: scene checking, running participants in lockstep over iceoryx2,
+//! output files, validation reports and benchmarks.
 
+pub mod bench;
+pub mod check;
+pub mod output;
+pub mod report;
+pub mod run;

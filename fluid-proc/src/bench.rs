@@ -42,7 +42,11 @@ pub fn copy_ceiling_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) 
 
 /// STREAM-like bandwidths in GB/s over arrays of `len` f64 each (choose ≫ last-level cache),
 /// on the given pool: (copy a[i] = b[i], counted 16 B/element; triad a[i] = b[i] + s·c[i], 24 B).
-pub fn stream_bandwidth(pool: &rayon::ThreadPool, len: usize, repeats: usize) -> (Vec<f64>, Vec<f64>) {
+pub fn stream_bandwidth(
+    pool: &rayon::ThreadPool,
+    len: usize,
+    repeats: usize,
+) -> (Vec<f64>, Vec<f64>) {
     pool.install(|| {
         let mut a = vec![0.0f64; len];
         let b = vec![1.0f64; len];
@@ -52,14 +56,18 @@ pub fn stream_bandwidth(pool: &rayon::ThreadPool, len: usize, repeats: usize) ->
         let mut triad = Vec::new();
         for _ in 0..repeats {
             let t = Instant::now();
-            a.par_chunks_mut(chunk).zip(b.par_chunks(chunk)).for_each(|(a, b)| a.copy_from_slice(b));
+            a.par_chunks_mut(chunk)
+                .zip(b.par_chunks(chunk))
+                .for_each(|(a, b)| a.copy_from_slice(b));
             copy.push(16.0 * len as f64 / t.elapsed().as_secs_f64() / 1e9);
             let t = Instant::now();
-            a.par_chunks_mut(chunk).zip(b.par_chunks(chunk).zip(c.par_chunks(chunk))).for_each(|(a, (b, c))| {
-                for i in 0..a.len() {
-                    a[i] = b[i] + 3.0 * c[i];
-                }
-            });
+            a.par_chunks_mut(chunk)
+                .zip(b.par_chunks(chunk).zip(c.par_chunks(chunk)))
+                .for_each(|(a, (b, c))| {
+                    for i in 0..a.len() {
+                        a[i] = b[i] + 3.0 * c[i];
+                    }
+                });
             triad.push(24.0 * len as f64 / t.elapsed().as_secs_f64() / 1e9);
         }
         std::hint::black_box(&a);
@@ -74,6 +82,10 @@ pub fn median_spread(values: &[f64]) -> (f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN);
     }
-    let m = if v.len() % 2 == 1 { v[v.len() / 2] } else { 0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2]) };
+    let m = if v.len() % 2 == 1 {
+        v[v.len() / 2]
+    } else {
+        0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+    };
     (m, 0.5 * (v[v.len() - 1] - v[0]))
 }

@@ -24,13 +24,19 @@ pub struct Relaxation {
 impl Relaxation {
     /// BGK with relaxation time τ.
     pub fn bgk(tau: f64) -> Relaxation {
-        Relaxation { omega_plus: 1.0 / tau, omega_minus: 1.0 / tau }
+        Relaxation {
+            omega_plus: 1.0 / tau,
+            omega_minus: 1.0 / tau,
+        }
     }
 
     /// TRT with τ⁺ = τ and magic parameter Λ = (τ⁺ − ½)(τ⁻ − ½).
     pub fn trt(tau: f64, magic: f64) -> Relaxation {
         let tau_minus = 0.5 + magic / (tau - 0.5);
-        Relaxation { omega_plus: 1.0 / tau, omega_minus: 1.0 / tau_minus }
+        Relaxation {
+            omega_plus: 1.0 / tau,
+            omega_minus: 1.0 / tau_minus,
+        }
     }
 
     /// The relaxation a scene's fluid section asks for.
@@ -54,7 +60,11 @@ pub struct Moments<const L: usize> {
 /// Collides the 19 populations of `L` nodes in place under the force density `force`
 /// (per axis, per lane) and returns their moments.
 #[inline(always)]
-pub fn collide<const L: usize>(f: &mut [Lanes<L>; 19], force: &[Lanes<L>; 3], r: Relaxation) -> Moments<L> {
+pub fn collide<const L: usize>(
+    f: &mut [Lanes<L>; 19],
+    force: &[Lanes<L>; 3],
+    r: Relaxation,
+) -> Moments<L> {
     let (fx, fy, fz) = (force[0], force[1], force[2]);
     let op = r.omega_plus;
     let om = r.omega_minus;
@@ -109,7 +119,10 @@ pub fn collide<const L: usize>(f: &mut [Lanes<L>; 19], force: &[Lanes<L>; 3], r:
     pair!(13, WD, ux - uz, fx - fz);
     pair!(15, WD, uy + uz, fy + fz);
     pair!(17, WD, uy - uz, fy - fz);
-    Moments { rho: rho.0, u: [ux.0, uy.0, uz.0] }
+    Moments {
+        rho: rho.0,
+        u: [ux.0, uy.0, uz.0],
+    }
 }
 
 #[cfg(test)]
@@ -143,7 +156,11 @@ mod tests {
             for a in 0..3 {
                 let j0: f64 = (0..Q).map(|i| before[i].0[0] * E[i][a] as f64).sum();
                 let j1: f64 = (0..Q).map(|i| f[i].0[0] * E[i][a] as f64).sum();
-                assert!((j1 - j0 - force[a].0[0]).abs() < 1e-15, "axis {a}: Δj = {}", j1 - j0);
+                assert!(
+                    (j1 - j0 - force[a].0[0]).abs() < 1e-15,
+                    "axis {a}: Δj = {}",
+                    j1 - j0
+                );
             }
         }
     }
@@ -177,7 +194,11 @@ mod tests {
         let rho = 1.0;
         let u = [0.02, 0.01, -0.03];
         // Populations whose moments with the half-force correction give exactly (ρ, u).
-        let j = [rho * u[0] - 0.5 * force[0], rho * u[1] - 0.5 * force[1], rho * u[2] - 0.5 * force[2]];
+        let j = [
+            rho * u[0] - 0.5 * force[0],
+            rho * u[1] - 0.5 * force[1],
+            rho * u[2] - 0.5 * force[2],
+        ];
         let shifted = [j[0] / rho, j[1] / rho, j[2] / rho];
         let base = equilibrium(rho, shifted);
         let feq = equilibrium(rho, u);
@@ -185,7 +206,11 @@ mod tests {
         for i in 0..Q {
             f[i].0[0] = base[i];
         }
-        let m = collide(&mut f, &[Lanes([force[0]]), Lanes([force[1]]), Lanes([force[2]])], Relaxation::bgk(tau));
+        let m = collide(
+            &mut f,
+            &[Lanes([force[0]]), Lanes([force[1]]), Lanes([force[2]])],
+            Relaxation::bgk(tau),
+        );
         for a in 0..3 {
             assert!((m.u[a][0] - u[a]).abs() < 1e-15);
         }

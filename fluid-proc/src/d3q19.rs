@@ -53,7 +53,9 @@ pub const W: [f64; Q] = [
 ];
 
 /// Index of the opposite velocity: E[OPP[i]] = −E[i].
-pub const OPP: [usize; Q] = [0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17];
+pub const OPP: [usize; Q] = [
+    0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17,
+];
 
 /// c_s² = 1/3: lattice speed of sound squared.
 pub const CS2: f64 = 1.0 / 3.0;

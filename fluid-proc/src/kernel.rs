@@ -28,7 +28,11 @@ pub struct UniformForce(pub [f64; 3]);
 impl ForceDensity for UniformForce {
     #[inline(always)]
     fn at<const L: usize>(&self, _node: usize) -> [Lanes<L>; 3] {
-        [Lanes::splat(self.0[0]), Lanes::splat(self.0[1]), Lanes::splat(self.0[2])]
+        [
+            Lanes::splat(self.0[0]),
+            Lanes::splat(self.0[1]),
+            Lanes::splat(self.0[2]),
+        ]
     }
 }
 
@@ -51,7 +55,9 @@ impl Simd {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 return Simd::Avx512;
             }
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 return Simd::Avx2;
             }
         }
@@ -81,7 +87,6 @@ pub struct MomentsOut<'a> {
 struct Ctx<'a, F> {
     plan: &'a Plan,
     nx: usize,
-    n: usize,
     stride: usize,
     src: &'a [f64],
     dst: SharedMut,
@@ -137,7 +142,16 @@ pub fn stream_collide<F: ForceDensity>(
         }
         None => [SharedMut(std::ptr::null_mut()); 4],
     };
-    let ctx = Ctx { plan, nx, n, stride, src, dst: SharedMut(dst.as_mut_ptr()), moments, force, relax };
+    let ctx = Ctx {
+        plan,
+        nx,
+        stride,
+        src,
+        dst: SharedMut(dst.as_mut_ptr()),
+        moments,
+        force,
+        relax,
+    };
     let min_rows = (4096 / nx.max(1)).max(1);
     plan.rows.par_iter().with_min_len(min_rows).for_each(|row| {
         // SAFETY: rows are disjoint; every index touched was validated when the plan was built;
@@ -198,7 +212,8 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
     let mut source = [0isize; Q];
     for i in 0..Q {
         if row.source_rows[i] != NO_ROW {
-            source[i] = (i * ctx.stride + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
+            source[i] =
+                (i * ctx.stride + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
         }
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {

@@ -23,7 +23,13 @@ pub struct Lattice {
 impl Lattice {
     /// An open box of nx × ny × nz fluid nodes.
     pub fn open_box(nx: usize, ny: usize, nz: usize, periodic: [bool; 3]) -> Lattice {
-        Lattice { nx, ny, nz, periodic, solid: vec![false; nx * ny * nz] }
+        Lattice {
+            nx,
+            ny,
+            nz,
+            periodic,
+            solid: vec![false; nx * ny * nz],
+        }
     }
 
     /// The lattice of a validated scene: channel plus constriction blocks (opening centred in x).

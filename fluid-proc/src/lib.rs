@@ -10,6 +10,7 @@ pub mod d3q19;
 pub mod kernel;
 pub mod lanes;
 pub mod lattice;
+pub mod participant;
 pub mod plan;
 pub mod solver;
 

@@ -103,7 +103,11 @@ impl Plan {
                             if let Some(r) = current.take() {
                                 runs.push(r);
                             }
-                            current = Some(Run { x0: x as u32, x1: x as u32 + 1, bulk });
+                            current = Some(Run {
+                                x0: x as u32,
+                                x1: x as u32 + 1,
+                                bulk,
+                            });
                         }
                     }
                 }
@@ -112,10 +116,19 @@ impl Plan {
                 }
                 let last = runs.len() as u32;
                 if last > first {
-                    rows.push(RowPlan { row: (z * ny + y) as u32, source_rows, runs: first..last });
+                    rows.push(RowPlan {
+                        row: (z * ny + y) as u32,
+                        source_rows,
+                        runs: first..last,
+                    });
                 }
             }
         }
-        Plan { rows, runs, wall_links, fluid_nodes }
+        Plan {
+            rows,
+            runs,
+            wall_links,
+            fluid_nodes,
+        }
     }
 }

@@ -175,7 +175,10 @@ impl FluidSolver {
 
     /// Overrides the SIMD level (for benchmarks and tests; must be supported by the CPU).
     pub fn set_simd(&mut self, simd: Simd) {
-        if simd == Simd::Baseline || simd == Simd::detect() || (simd == Simd::Avx2 && Simd::detect() == Simd::Avx512) {
+        if simd == Simd::Baseline
+            || simd == Simd::detect()
+            || (simd == Simd::Avx2 && Simd::detect() == Simd::Avx512)
+        {
             self.simd = simd;
         }
     }
@@ -209,14 +212,21 @@ impl FluidSolver {
         let n = self.lattice.len();
         let nx = self.lattice.nx;
         let force = UniformForce(self.body_force);
-        let (plan, src, dst, relax, simd) = (&self.plan, &self.current, &mut self.next, self.relax, self.simd);
+        let (plan, src, dst, relax, simd) = (
+            &self.plan,
+            &self.current,
+            &mut self.next,
+            self.relax,
+            self.simd,
+        );
         let moments = store_moments.then(|| MomentsOut {
             rho: &mut self.moments.rho,
             ux: &mut self.moments.ux,
             uy: &mut self.moments.uy,
             uz: &mut self.moments.uz,
         });
-        self.pool.install(|| stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd));
+        self.pool
+            .install(|| stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd));
         std::mem::swap(&mut self.current, &mut self.next);
         self.step += 1;
         if store_moments {
@@ -273,7 +283,11 @@ impl FluidSolver {
             let (r, ux, uy, uz) = (m.rho[node], m.ux[node], m.uy[node], m.uz[node]);
             let s2 = ux * ux + uy * uy + uz * uz;
             if !(r.is_finite() && r > 0.0) || !s2.is_finite() {
-                let (quantity, value) = if !(r.is_finite() && r > 0.0) { ("density", r) } else { ("speed", s2.sqrt()) };
+                let (quantity, value) = if !(r.is_finite() && r > 0.0) {
+                    ("density", r)
+                } else {
+                    ("speed", s2.sqrt())
+                };
                 let nx = self.lattice.nx;
                 let ny = self.lattice.ny;
                 return Err(FluidError::Unstable {

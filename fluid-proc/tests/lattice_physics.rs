@@ -41,7 +41,8 @@ fn perturb(solver: &mut FluidSolver) {
 
 #[test]
 fn a_lattice_at_rest_stays_at_rest() {
-    let mut solver = FluidSolver::new(channel_with_block(), Relaxation::bgk(0.8), [0.0; 3], 1.0, 2).unwrap();
+    let mut solver =
+        FluidSolver::new(channel_with_block(), Relaxation::bgk(0.8), [0.0; 3], 1.0, 2).unwrap();
     let before = solver.populations().to_vec();
     solver.advance_by(50);
     let lattice = solver.lattice().clone();
@@ -49,7 +50,10 @@ fn a_lattice_at_rest_stays_at_rest() {
     for node in (0..lattice.len()).filter(|&k| !lattice.solid[k]) {
         for i in 0..Q {
             let (a, b) = (before[i * n + node], solver.populations()[i * n + node]);
-            assert!((a - b).abs() < 1e-15, "node {node} population {i}: {a} → {b}");
+            assert!(
+                (a - b).abs() < 1e-15,
+                "node {node} population {i}: {a} → {b}"
+            );
         }
     }
     assert!(solver.status().unwrap().max_speed < 1e-15);
@@ -58,13 +62,17 @@ fn a_lattice_at_rest_stays_at_rest() {
 #[test]
 fn mass_is_conserved_exactly_with_walls_blocks_and_force() {
     for relax in [Relaxation::bgk(0.6), Relaxation::trt(1.4, 3.0 / 16.0)] {
-        let mut solver = FluidSolver::new(channel_with_block(), relax, [1e-4, -2e-5, 3e-4], 1.0, 2).unwrap();
+        let mut solver =
+            FluidSolver::new(channel_with_block(), relax, [1e-4, -2e-5, 3e-4], 1.0, 2).unwrap();
         perturb(&mut solver);
         let m0 = solver.mass();
         solver.advance_by(400);
         let m1 = solver.mass();
         assert!(((m1 - m0) / m0).abs() < 1e-13, "mass {m0} → {m1}");
-        assert!(solver.status().unwrap().max_speed > 1e-3, "the flow must actually move");
+        assert!(
+            solver.status().unwrap().max_speed > 1e-3,
+            "the flow must actually move"
+        );
     }
 }
 
@@ -81,7 +89,11 @@ fn guo_forcing_adds_exactly_the_force_per_step() {
         let j = solver.momentum();
         for a in 0..3 {
             let expect = 37.0 * force[a] * nodes;
-            assert!((j[a] - expect).abs() < 1e-12 * expect.abs(), "axis {a}: {} vs {expect}", j[a]);
+            assert!(
+                (j[a] - expect).abs() < 1e-12 * expect.abs(),
+                "axis {a}: {} vs {expect}",
+                j[a]
+            );
         }
         // The velocity the kernel reports includes the half force: u = (n − ½)F/ρ.
         let u = solver.moments().uz[0];
@@ -99,7 +111,11 @@ fn plane_poiseuille_is_exact_for_the_magic_parameter() {
     let cases = [
         (Relaxation::trt(0.8, 3.0 / 16.0), 0.8, true),
         (Relaxation::trt(1.6, 3.0 / 16.0), 1.6, true),
-        (Relaxation::bgk(0.5 + 3f64.sqrt() / 4.0), 0.5 + 3f64.sqrt() / 4.0, true),
+        (
+            Relaxation::bgk(0.5 + 3f64.sqrt() / 4.0),
+            0.5 + 3f64.sqrt() / 4.0,
+            true,
+        ),
         (Relaxation::bgk(1.6), 1.6, false),
     ];
     for (relax, tau, exact) in cases {
@@ -117,7 +133,10 @@ fn plane_poiseuille_is_exact_for_the_magic_parameter() {
         if exact {
             assert!(worst < 1e-9, "τ = {tau}: relative error {worst}");
         } else {
-            assert!(worst > 1e-3, "BGK τ = {tau} should show its wall-slip error, got {worst}");
+            assert!(
+                worst > 1e-3,
+                "BGK τ = {tau} should show its wall-slip error, got {worst}"
+            );
         }
     }
 }
@@ -129,12 +148,32 @@ fn periodic_edges_are_seamless() {
     let (nx, ny, nz) = (6, 5, 7);
     let lattice = Lattice::open_box(nx, ny, nz, [true, true, true]);
     let shift = [4usize, 3, 5];
-    let mut a = FluidSolver::new(lattice.clone(), Relaxation::bgk(0.7), [1e-4, 0.0, 2e-4], 1.0, 1).unwrap();
+    let mut a = FluidSolver::new(
+        lattice.clone(),
+        Relaxation::bgk(0.7),
+        [1e-4, 0.0, 2e-4],
+        1.0,
+        1,
+    )
+    .unwrap();
     perturb(&mut a);
-    let mut b = FluidSolver::new(lattice.clone(), Relaxation::bgk(0.7), [1e-4, 0.0, 2e-4], 1.0, 1).unwrap();
+    let mut b = FluidSolver::new(
+        lattice.clone(),
+        Relaxation::bgk(0.7),
+        [1e-4, 0.0, 2e-4],
+        1.0,
+        1,
+    )
+    .unwrap();
     let fa = a.populations().to_vec();
     let n = a.stride();
-    let shifted = |x: usize, y: usize, z: usize| lattice.index((x + shift[0]) % nx, (y + shift[1]) % ny, (z + shift[2]) % nz);
+    let shifted = |x: usize, y: usize, z: usize| {
+        lattice.index(
+            (x + shift[0]) % nx,
+            (y + shift[1]) % ny,
+            (z + shift[2]) % nz,
+        )
+    };
     {
         let fb = b.populations_mut();
         for z in 0..nz {
@@ -169,14 +208,29 @@ fn no_slip_on_the_walls_of_a_duct() {
     let (nx, ny) = (20, 10);
     let lattice = Lattice::open_box(nx, ny, 1, [false, false, true]);
     let force = 1e-6;
-    let mut s = FluidSolver::new(lattice, Relaxation::trt(1.0, 3.0 / 16.0), [0.0, 0.0, force], 1.0, 1).unwrap();
+    let mut s = FluidSolver::new(
+        lattice,
+        Relaxation::trt(1.0, 3.0 / 16.0),
+        [0.0, 0.0, force],
+        1.0,
+        1,
+    )
+    .unwrap();
     s.advance_by(8000);
-    let duct = protocol::duct::Duct { half_x: nx as f64 / 2.0, half_y: ny as f64 / 2.0, force, viscosity: 1.0 / 6.0 };
+    let duct = protocol::duct::Duct {
+        half_x: nx as f64 / 2.0,
+        half_y: ny as f64 / 2.0,
+        force,
+        viscosity: 1.0 / 6.0,
+    };
     let u = |x: usize, y: usize| s.moments().uz[s.lattice().index(x, y, 0)];
     let (mut num, mut den) = (0.0, 0.0);
     for y in 0..ny {
         for x in 0..nx {
-            let ua = duct.velocity(x as f64 + 0.5 - nx as f64 / 2.0, y as f64 + 0.5 - ny as f64 / 2.0);
+            let ua = duct.velocity(
+                x as f64 + 0.5 - nx as f64 / 2.0,
+                y as f64 + 0.5 - ny as f64 / 2.0,
+            );
             num += (u(x, y) - ua).powi(2);
             den += ua * ua;
             assert!((u(x, y) - u(nx - 1 - x, ny - 1 - y)).abs() < 1e-12 * u(nx / 2, ny / 2));
@@ -184,21 +238,40 @@ fn no_slip_on_the_walls_of_a_duct() {
     }
     let error = (num / den).sqrt();
     assert!(error < 5e-3, "relative L2 error {error}");
-    assert!(u(0, 0) < 0.1 * u(nx / 2, ny / 2), "corner node too fast: the wall does not hold");
+    assert!(
+        u(0, 0) < 0.1 * u(nx / 2, ny / 2),
+        "corner node too fast: the wall does not hold"
+    );
 }
 
 /// Every SIMD width and thread count gives bit-identical populations.
 #[test]
 fn simd_widths_and_threads_agree_bit_for_bit() {
     let mut reference: Option<Vec<f64>> = None;
-    for (simd, threads) in [(Simd::Baseline, 1), (Simd::Avx2, 2), (Simd::Avx512, 2), (Simd::detect(), 1)] {
-        let mut s = FluidSolver::new(channel_with_block(), Relaxation::trt(0.9, 3.0 / 16.0), [1e-5, 0.0, 1e-4], 1.0, threads).unwrap();
+    for (simd, threads) in [
+        (Simd::Baseline, 1),
+        (Simd::Avx2, 2),
+        (Simd::Avx512, 2),
+        (Simd::detect(), 1),
+    ] {
+        let mut s = FluidSolver::new(
+            channel_with_block(),
+            Relaxation::trt(0.9, 3.0 / 16.0),
+            [1e-5, 0.0, 1e-4],
+            1.0,
+            threads,
+        )
+        .unwrap();
         s.set_simd(simd);
         perturb(&mut s);
         s.advance_by(30);
         match &reference {
             None => reference = Some(s.populations().to_vec()),
-            Some(r) => assert!(r == s.populations(), "{:?} with {threads} threads differs", s.simd()),
+            Some(r) => assert!(
+                r == s.populations(),
+                "{:?} with {threads} threads differs",
+                s.simd()
+            ),
         }
     }
 }

@@ -50,7 +50,7 @@ impl Duct {
         for k in 0..TERMS {
             let n = (2 * k + 1) as f64;
             let c = n * PI / (2.0 * a);
-            sum += (2.0 * b - (c * b).tanh() / c) / n.powi(4);
+            sum += (2.0 * b - 2.0 * (c * b).tanh() / c) / n.powi(4);
         }
         64.0 * a.powi(3) * self.force / (self.viscosity * PI.powi(4)) * sum
     }
@@ -62,7 +62,13 @@ impl Duct {
 
     /// Q/(f/μ): the hydraulic conductance of the section per unit length (depends on shape only).
     pub fn conductance(half_x: f64, half_y: f64) -> f64 {
-        Duct { half_x, half_y, force: 1.0, viscosity: 1.0 }.flow_rate()
+        Duct {
+            half_x,
+            half_y,
+            force: 1.0,
+            viscosity: 1.0,
+        }
+        .flow_rate()
     }
 }
 
@@ -73,17 +79,28 @@ mod tests {
     /// A very wide duct tends to plane Poiseuille flow across y: u = f/(2μ)(b² − y²).
     #[test]
     fn wide_duct_tends_to_plane_poiseuille() {
-        let d = Duct { half_x: 400.0, half_y: 1.0, force: 1.0, viscosity: 1.0 };
+        let d = Duct {
+            half_x: 400.0,
+            half_y: 1.0,
+            force: 1.0,
+            viscosity: 1.0,
+        };
         for y in [0.0, 0.3, 0.7] {
             let exact = 0.5 * (1.0 - y * y);
-            assert!((d.velocity(0.0, y) - exact).abs() < 1e-6 * exact);
+            // The truncated alternating series leaves ≈ 16a²f/(μπ³)·n_max⁻³ ≈ 1.3e-6 here.
+            assert!((d.velocity(0.0, y) - exact).abs() < 1e-5 * exact);
         }
     }
 
     /// The series vanishes on the walls and is symmetric.
     #[test]
     fn no_slip_on_duct_walls_and_symmetry() {
-        let d = Duct { half_x: 25.0, half_y: 7.5, force: 2.22e-6, viscosity: 1.0 / 6.0 };
+        let d = Duct {
+            half_x: 25.0,
+            half_y: 7.5,
+            force: 2.22e-6,
+            viscosity: 1.0 / 6.0,
+        };
         let uc = d.velocity(0.0, 0.0);
         assert!(d.velocity(25.0, 3.0).abs() < 1e-6 * uc);
         assert!(d.velocity(10.0, 7.5).abs() < 1e-9 * uc);
@@ -93,7 +110,12 @@ mod tests {
     /// SPEC.md §1: the empty 50×15 paper channel has a centre-line speed of 3.7e-4.
     #[test]
     fn paper_channel_centre_line_speed() {
-        let d = Duct { half_x: 25.0, half_y: 7.5, force: 2.22e-6, viscosity: 1.0 / 6.0 };
+        let d = Duct {
+            half_x: 25.0,
+            half_y: 7.5,
+            force: 2.22e-6,
+            viscosity: 1.0 / 6.0,
+        };
         let uc = d.velocity(0.0, 0.0);
         assert!((uc - 3.7e-4).abs() < 0.05e-4, "centre-line speed {uc}");
     }
@@ -101,15 +123,26 @@ mod tests {
     /// The analytic flow rate equals a fine midpoint quadrature of the velocity series.
     #[test]
     fn flow_rate_matches_quadrature() {
-        let d = Duct { half_x: 2.0, half_y: 1.0, force: 1.0, viscosity: 1.0 };
+        let d = Duct {
+            half_x: 2.0,
+            half_y: 1.0,
+            force: 1.0,
+            viscosity: 1.0,
+        };
         let n = 200;
         let (hx, hy) = (4.0 / n as f64, 2.0 / n as f64);
         let mut q = 0.0;
         for i in 0..n {
             for j in 0..n {
-                q += d.velocity(-2.0 + (i as f64 + 0.5) * hx, -1.0 + (j as f64 + 0.5) * hy) * hx * hy;
+                q += d.velocity(-2.0 + (i as f64 + 0.5) * hx, -1.0 + (j as f64 + 0.5) * hy)
+                    * hx
+                    * hy;
             }
         }
-        assert!((q - d.flow_rate()).abs() < 1e-4 * q, "{q} vs {}", d.flow_rate());
+        assert!(
+            (q - d.flow_rate()).abs() < 1e-4 * q,
+            "{q} vs {}",
+            d.flow_rate()
+        );
     }
 }

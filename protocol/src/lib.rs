@@ -2,4 +2,6 @@
 //! message layouts through which participants and the coordinator talk.
 
 pub mod duct;
+pub mod messages;
 pub mod scene;
+pub mod services;

@@ -59,7 +59,12 @@ impl Derived {
         let h = g.height as f64;
         let nominal_speed = fz * w * w / (8.0 * mu);
         let shear_rate = 4.0 * nominal_speed / w;
-        let duct = Duct { half_x: w / 2.0, half_y: h / 2.0, force: fz, viscosity: mu };
+        let duct = Duct {
+            half_x: w / 2.0,
+            half_y: h / 2.0,
+            force: fz,
+            viscosity: mu,
+        };
         let (mut reynolds, mut shear_modulus, mut capillary_number, mut membrane_nodes) =
             (None, None, None, None);
         if let Some(c) = &scene.capsules {
@@ -118,25 +123,68 @@ impl Derived {
 
 impl fmt::Display for Derived {
     fn fmt(&self, out: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(out, "  kinematic viscosity   ν = (τ−½)/3          {:.6}", self.viscosity)?;
-        writeln!(out, "  nominal speed         u_max = f_z W²/(8ρν) {:.4e}", self.nominal_speed)?;
-        writeln!(out, "  nominal shear rate    γ̇ = 4 u_max/W        {:.4e}", self.shear_rate)?;
+        writeln!(
+            out,
+            "  kinematic viscosity   ν = (τ−½)/3          {:.6}",
+            self.viscosity
+        )?;
+        writeln!(
+            out,
+            "  nominal speed         u_max = f_z W²/(8ρν) {:.4e}",
+            self.nominal_speed
+        )?;
+        writeln!(
+            out,
+            "  nominal shear rate    γ̇ = 4 u_max/W        {:.4e}",
+            self.shear_rate
+        )?;
         if let Some(re) = self.reynolds {
             writeln!(out, "  Reynolds number       Re = u_max r/ν       {re:.4}")?;
         }
         if let (Some(ks), Some(ca)) = (self.shear_modulus, self.capillary_number) {
-            writeln!(out, "  shear modulus         κ_s (= G_s; E_s = 3κ_s) {ks:.4e}")?;
-            writeln!(out, "  capillary number      Ca = ρνrγ̇/κ_s        {ca:.4e}  (K = 1/Ca = {:.1})", 1.0 / ca)?;
+            writeln!(
+                out,
+                "  shear modulus         κ_s (= G_s; E_s = 3κ_s) {ks:.4e}"
+            )?;
+            writeln!(
+                out,
+                "  capillary number      Ca = ρνrγ̇/κ_s        {ca:.4e}  (K = 1/Ca = {:.1})",
+                1.0 / ca
+            )?;
         }
-        writeln!(out, "  empty-duct speeds     centre {:.4e}, mean {:.4e}  (SPEC §5 series)", self.duct_centre_speed, self.duct_mean_speed)?;
+        writeln!(
+            out,
+            "  empty-duct speeds     centre {:.4e}, mean {:.4e}  (SPEC §5 series)",
+            self.duct_centre_speed, self.duct_mean_speed
+        )?;
         if let (Some(d), Some(u)) = (self.opening, self.constricted_mean_speed) {
-            writeln!(out, "  constriction          D = {d} nodes; estimated mean speed upstream {u:.4e} (sections in series)")?;
+            writeln!(
+                out,
+                "  constriction          D = {d} nodes; estimated mean speed upstream {u:.4e} (sections in series)"
+            )?;
         }
-        writeln!(out, "  flow-through time     L/ū ≈ {:.3e} steps", self.flow_through_steps)?;
-        writeln!(out, "  lattice               {} nodes ({} solid, {} fluid)", self.nodes, self.solid_nodes, self.nodes - self.solid_nodes)?;
+        writeln!(
+            out,
+            "  flow-through time     L/ū ≈ {:.3e} steps",
+            self.flow_through_steps
+        )?;
+        writeln!(
+            out,
+            "  lattice               {} nodes ({} solid, {} fluid)",
+            self.nodes,
+            self.solid_nodes,
+            self.nodes - self.solid_nodes
+        )?;
         if let Some((per, all)) = self.membrane_nodes {
-            writeln!(out, "  membrane nodes        {per} per capsule, {all} in all")?;
+            writeln!(
+                out,
+                "  membrane nodes        {per} per capsule, {all} in all"
+            )?;
         }
-        write!(out, "  fluid memory          ≈ {:.1} MB (two f64 population sets + fields)", self.fluid_memory_bytes as f64 / 1e6)
+        write!(
+            out,
+            "  fluid memory          ≈ {:.1} MB (two f64 population sets + fields)",
+            self.fluid_memory_bytes as f64 / 1e6
+        )
     }
 }

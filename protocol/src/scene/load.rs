@@ -92,10 +92,12 @@ pub fn parse_scene(
     default_name: &str,
     overrides: &[String],
 ) -> Result<Scene, SceneError> {
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| SceneError::Syntax {
-        file: file.to_owned(),
-        message: e.to_string(),
-    })?;
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| SceneError::Syntax {
+            file: file.to_owned(),
+            message: e.to_string(),
+        })?;
     for argument in overrides {
         apply_override(&mut table, argument)?;
     }
@@ -109,7 +111,11 @@ pub fn parse_scene(
             let field = e.path().to_string();
             SceneError::Field {
                 file: file_label.clone(),
-                field: if field == "." { "(top level)".into() } else { field },
+                field: if field == "." {
+                    "(top level)".into()
+                } else {
+                    field
+                },
                 message: e.into_inner().message().to_owned(),
             }
         },
@@ -141,9 +147,7 @@ fn apply_override(table: &mut toml::Table, argument: &str) -> Result<(), SceneEr
         return Err(bad("empty key in the field path; write e.g. fluid.tau=0.8"));
     }
     let value = parse_value(raw.trim());
-    let (last, parents) = keys
-        .split_last()
-        .ok_or_else(|| bad("empty field path"))?;
+    let (last, parents) = keys.split_last().ok_or_else(|| bad("empty field path"))?;
     let mut cursor = table;
     for (depth, key) in parents.iter().enumerate() {
         let entry = cursor
@@ -166,7 +170,9 @@ fn apply_override(table: &mut toml::Table, argument: &str) -> Result<(), SceneEr
 fn parse_value(raw: &str) -> toml::Value {
     let probe = format!("v = {raw}");
     match probe.parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_owned())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_owned())),
         Err(_) => toml::Value::String(raw.to_owned()),
     }
 }

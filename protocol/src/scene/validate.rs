@@ -133,7 +133,9 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
         return Err(problem(
             "capsules.radius",
             c.radius,
-            &format!("the diameter 2r must be smaller than the channel's smallest side ({smallest})"),
+            &format!(
+                "the diameter 2r must be smaller than the channel's smallest side ({smallest})"
+            ),
         ));
     }
     if c.mesh_level > 6 {
@@ -180,7 +182,12 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
     let p = &c.placement;
     non_negative("capsules.placement.min_gap", p.min_gap)?;
     let [z0, z1] = p.region_z;
-    if !(z0.is_finite() && z1.is_finite() && z0 >= 0.0 && z1 <= g.length as f64 && z1 - z0 >= 2.0 * c.radius) {
+    if !(z0.is_finite()
+        && z1.is_finite()
+        && z0 >= 0.0
+        && z1 <= g.length as f64
+        && z1 - z0 >= 2.0 * c.radius)
+    {
         return Err(problem(
             "capsules.placement.region_z",
             format!("[{z0}, {z1}]"),

@@ -1,0 +1,236 @@
+//! `clogsim`: the command line of the clogsim co-simulation.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use coordinator::run::{RunOptions, default_out_dir, run_scene};
+use protocol::scene::load_scene;
+
+/// Soft capsules through a microfluidic constriction: lattice Boltzmann fluid and FEM membranes
+/// as separate processes coupled through iceoryx2 shared memory.
+#[derive(Parser, Debug)]
+#[command(name = "clogsim", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Validate a scene and print its derived numbers (Re, γ̇, κ_s ↔ Ca, speeds, lattice, memory).
+    Check {
+        /// Scene file (TOML), e.g. cases/duct-flow.toml.
+        case: PathBuf,
+        /// Override a scene field: --set fluid.tau=0.8 (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Also print the effective scene (after overrides) as TOML.
+        #[arg(long)]
+        print_scene: bool,
+    },
+    /// Run a scene: start the participants, step them, write DIR/results.h5 (+ results.xmf).
+    Run {
+        /// Scene file (TOML).
+        case: PathBuf,
+        /// Output directory (default: run.output of the scene, or out/<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a scene field: --set run.steps=1000 (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Run the participants as threads of this process (iceoryx2 local services).
+        #[arg(long)]
+        in_process: bool,
+        /// Fluid compute threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validation reports.
+    Report {
+        #[command(subcommand)]
+        which: ReportCmd,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCmd,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum ReportCmd {
+    /// Duct flow against the analytic series: error, steps, wall time and MLUPS over resolution
+    /// (×1, ×2, ×4 of 50×15) for BGK and TRT; writes CSV and PNG.
+    Duct {
+        /// Directory for duct-flow.csv and duct-flow.png.
+        #[arg(long, default_value = "reports")]
+        out: PathBuf,
+        /// Refinement factors of the 50×15 cross-section.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        refinements: Vec<usize>,
+        /// Compute threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCmd {
+    /// MLUPS of the fluid on the paper channel and a 128³ box, 1 and all threads, beside the
+    /// STREAM bandwidth and the copy ceiling measured in the same run.
+    Fluid {
+        /// Repeats per configuration.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("CLOGSIM_LOG")
+                .unwrap_or_else(|_| "info".into()),
+        )
+        .init();
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    match dispatch(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("clogsim: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn all_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        Cmd::Check {
+            case,
+            set,
+            print_scene,
+        } => {
+            let scene = load_scene(&case, &set)?;
+            print!(
+                "{}",
+                coordinator::check::describe_scene(&case.display().to_string(), &scene)
+            );
+            if print_scene {
+                println!(
+                    "\n# effective scene\n{}",
+                    protocol::scene::scene_to_toml(&scene)
+                );
+            }
+            Ok(())
+        }
+        Cmd::Run {
+            case,
+            out,
+            set,
+            in_process,
+            threads,
+            quiet,
+        } => {
+            let scene = load_scene(&case, &set)?;
+            let out_dir = out.unwrap_or_else(|| default_out_dir(&scene));
+            let opts = RunOptions {
+                out_dir: out_dir.clone(),
+                in_process,
+                threads,
+                quiet,
+            };
+            let summary = run_scene(&scene, &opts).with_context(|| {
+                format!(
+                    "run of {} failed; what was written so far is in {}",
+                    case.display(),
+                    out_dir.join("results.h5").display()
+                )
+            })?;
+            let mlups = summary.fluid_nodes as f64 * summary.steps as f64
+                / summary.compute_seconds.max(1e-12)
+                / 1e6;
+            println!("run {:016x}: {}", summary.run_id, summary.reason);
+            println!(
+                "  {} steps in {:.2} s wall ({:.2} s fluid compute, {:.1} MLUPS); last: mass {:.9e}, max|u| {:.4e}, Q {:.6e}",
+                summary.steps,
+                summary.wall_seconds,
+                summary.compute_seconds,
+                mlups,
+                summary.last.mass,
+                summary.last.max_speed,
+                summary.last.flow_rate
+            );
+            println!(
+                "  results: {} (fields: {})",
+                summary.results.display(),
+                out_dir.join("results.xmf").display()
+            );
+            Ok(())
+        }
+        Cmd::Report {
+            which:
+                ReportCmd::Duct {
+                    out,
+                    refinements,
+                    threads,
+                },
+        } => duct_command(
+            &out,
+            refinements,
+            if threads == 0 { all_threads() } else { threads },
+        ),
+        Cmd::Bench {
+            which: BenchCmd::Fluid { repeats, json },
+        } => {
+            let b = coordinator::bench::bench_fluid(repeats.max(1), all_threads())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&b)?);
+            } else {
+                print!("{}", coordinator::bench::format_fluid_bench(&b));
+            }
+            Ok(())
+        }
+    }
+}
+
+fn duct_command(out: &std::path::Path, refinements: Vec<usize>, threads: usize) -> Result<()> {
+    use coordinator::report::{
+        DuctOptions, duct_report, format_table, observed_order, plot_error_vs_time, write_csv,
+    };
+    use protocol::scene::CollisionModel;
+    let opts = DuctOptions {
+        refinements,
+        threads,
+        ..DuctOptions::default()
+    };
+    let results = duct_report(&opts)?;
+    print!("{}", format_table(&results));
+    for (name, model) in [("BGK", CollisionModel::Bgk), ("TRT", CollisionModel::Trt)] {
+        match observed_order(&results, model) {
+            Some(p) => println!("observed order of the L2 error, {name}: {p:.2}"),
+            None => println!("observed order of the L2 error, {name}: needs two refinements"),
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let csv = out.join("duct-flow.csv");
+    let png = out.join("duct-flow.png");
+    write_csv(&csv, &results)?;
+    plot_error_vs_time(&png, &results)?;
+    println!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}

@@ -1,0 +1,200 @@
+//! A participant under supervision: a child process or (in-process mode) a thread.
+
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// A supervised participant.
+pub enum Peer {
+    /// A child process.
+    Process {
+        /// Participant name for messages ("fluid-proc").
+        name: String,
+        /// The child.
+        child: Child,
+    },
+    /// A thread of this process (in-process mode).
+    Thread {
+        /// Participant name for messages.
+        name: String,
+        /// The thread; `None` once joined.
+        handle: Option<JoinHandle<Result<(), String>>>,
+        /// Asks the thread to stop.
+        cancel: Arc<AtomicBool>,
+    },
+}
+
+/// Describes how a process ended.
+pub fn describe_exit(status: std::process::ExitStatus) -> String {
+    if let Some(sig) = status.signal() {
+        let name = match sig {
+            libc::SIGKILL => "SIGKILL",
+            libc::SIGTERM => "SIGTERM",
+            libc::SIGINT => "SIGINT",
+            libc::SIGSEGV => "SIGSEGV",
+            libc::SIGABRT => "SIGABRT",
+            libc::SIGBUS => "SIGBUS",
+            _ => "signal",
+        };
+        format!("killed by signal {sig} ({name})")
+    } else {
+        match status.code() {
+            Some(c) => format!("exited with status {c}"),
+            None => "exited".to_owned(),
+        }
+    }
+}
+
+impl Peer {
+    /// Starts `exe` with `args` as a supervised child (stdin closed, output inherited).
+    pub fn spawn(name: &str, exe: &Path, args: &[String]) -> std::io::Result<Peer> {
+        let child = Command::new(exe).args(args).stdin(Stdio::null()).spawn()?;
+        Ok(Peer::Process {
+            name: name.to_owned(),
+            child,
+        })
+    }
+
+    /// Runs `body` as a supervised thread; `body` receives the cancel flag.
+    pub fn thread(
+        name: &str,
+        body: impl FnOnce(Arc<AtomicBool>) -> Result<(), String> + Send + 'static,
+    ) -> Peer {
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        let handle = std::thread::Builder::new()
+            .name(name.to_owned())
+            .spawn(move || body(flag))
+            .map_err(|e| e.to_string());
+        match handle {
+            Ok(h) => Peer::Thread {
+                name: name.to_owned(),
+                handle: Some(h),
+                cancel,
+            },
+            Err(e) => {
+                // Could not start a thread: represent it as an already-finished peer.
+                let h = std::thread::spawn(move || Err(format!("could not start thread: {e}")));
+                Peer::Thread {
+                    name: name.to_owned(),
+                    handle: Some(h),
+                    cancel,
+                }
+            }
+        }
+    }
+
+    /// Participant name.
+    pub fn name(&self) -> &str {
+        match self {
+            Peer::Process { name, .. } | Peer::Thread { name, .. } => name,
+        }
+    }
+
+    /// Process id (the coordinator's own for a thread).
+    pub fn pid(&self) -> u32 {
+        match self {
+            Peer::Process { child, .. } => child.id(),
+            Peer::Thread { .. } => std::process::id(),
+        }
+    }
+
+    /// `Some(description)` if the participant has ended.
+    pub fn ended(&mut self) -> Option<String> {
+        match self {
+            Peer::Process { child, .. } => match child.try_wait() {
+                Ok(Some(status)) => Some(describe_exit(status)),
+                Ok(None) => None,
+                Err(e) => Some(format!("cannot be waited for: {e}")),
+            },
+            Peer::Thread { handle, .. } => {
+                let finished = handle.as_ref().is_none_or(|h| h.is_finished());
+                if !finished {
+                    return None;
+                }
+                match handle.take().map(|h| h.join()) {
+                    Some(Ok(Ok(()))) => Some("finished".into()),
+                    Some(Ok(Err(e))) => Some(format!("failed: {e}")),
+                    Some(Err(_)) => Some("panicked".into()),
+                    None => Some("finished".into()),
+                }
+            }
+        }
+    }
+
+    /// Waits up to `grace` for the participant to end by itself, then kills it (a thread is
+    /// asked to stop). Returns how it ended.
+    pub fn finish(&mut self, grace: Duration) -> String {
+        let t = Instant::now();
+        loop {
+            if let Some(how) = self.ended() {
+                return how;
+            }
+            if t.elapsed() > grace {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill();
+        self.ended().unwrap_or_else(|| "did not end".into())
+    }
+
+    /// Kills the process (SIGKILL, then reaps it) or cancels the thread.
+    pub fn kill(&mut self) {
+        match self {
+            Peer::Process { child, .. } => {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            Peer::Thread { cancel, handle, .. } => {
+                cancel.store(true, Ordering::Relaxed);
+                if let Some(h) = handle.take() {
+                    let _ = h.join();
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Peer {
+    /// No orphans: a participant still running when its supervisor goes is killed.
+    fn drop(&mut self) {
+        if self.ended().is_none() {
+            self.kill();
+        }
+    }
+}
+
+/// Finds a participant executable `name`: `$env_var` if set, else next to the running
+/// executable (or one level up, for test binaries in `target/*/deps`).
+pub fn find_executable(name: &str, env_var: &str) -> Result<PathBuf, String> {
+    if let Some(p) = std::env::var_os(env_var) {
+        let p = PathBuf::from(p);
+        return if p.is_file() {
+            Ok(p)
+        } else {
+            Err(format!("{env_var}={} is not a file", p.display()))
+        };
+    }
+    let exe = std::env::current_exe()
+        .map_err(|e| format!("cannot locate the running executable: {e}"))?;
+    let mut looked = Vec::new();
+    let mut dir = exe.parent();
+    for _ in 0..2 {
+        let Some(d) = dir else { break };
+        let candidate = d.join(name);
+        if candidate.is_file() {
+            return Ok(candidate);
+        }
+        looked.push(d.display().to_string());
+        dir = d.parent();
+    }
+    Err(format!(
+        "cannot find the `{name}` executable (looked in {}); build it with `cargo build --release --workspace`, or set {env_var}",
+        looked.join(", ")
+    ))
+}

@@ -1,0 +1,243 @@
+//! Service names and the service set of a run, generic over the iceoryx2 service type
+//! (`ipc::Service` between processes, `local::Service` inside one process).
+//!
+//! Every name starts with `clogsim/<run id as 16 hex digits>/`, so two runs on one machine never
+//! meet. Every service carries the attribute `clogsim-protocol-version` = [`PROTOCOL_VERSION`];
+//! a participant of another version is refused when it opens the service.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::messages::{Command, FieldHeader, FluidStatus, Header, PROTOCOL_VERSION};
+
+/// Attribute key carrying the protocol version on every service.
+pub const PROTOCOL_ATTRIBUTE: &str = "clogsim-protocol-version";
+
+/// Event id: "a message is waiting for you".
+pub const EVENT_MESSAGE: usize = 1;
+
+/// Errors creating or opening services and ports.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// An iceoryx2 call failed.
+    #[error("iceoryx2 service `{service}`: {action} failed: {detail}")]
+    Iceoryx {
+        /// Service name.
+        service: String,
+        /// What was attempted.
+        action: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+fn fail<'a>(service: &'a str, action: &'static str) -> impl Fn(String) -> ServiceError + 'a {
+    move |detail| ServiceError::Iceoryx {
+        service: service.to_owned(),
+        action,
+        detail,
+    }
+}
+
+/// Names of a run's services.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    prefix: String,
+}
+
+impl ServiceNames {
+    /// The names of run `run_id`.
+    pub fn new(run_id: u64) -> ServiceNames {
+        ServiceNames {
+            prefix: format!("clogsim/{run_id:016x}"),
+        }
+    }
+    /// `clogsim/<run>`: common prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+    /// Scene text ([u8] with a [`Header`]; history 1 for late joiners).
+    pub fn scene(&self) -> String {
+        format!("{}/scene", self.prefix)
+    }
+    /// Commands to the fluid ([`Command`]).
+    pub fn fluid_command(&self) -> String {
+        format!("{}/fluid/command", self.prefix)
+    }
+    /// Status of the fluid ([`FluidStatus`]).
+    pub fn fluid_status(&self) -> String {
+        format!("{}/fluid/status", self.prefix)
+    }
+    /// Field snapshots of the fluid ([f64] with a [`FieldHeader`]).
+    pub fn fluid_fields(&self) -> String {
+        format!("{}/fluid/fields", self.prefix)
+    }
+    /// Event: wakes the fluid (a command or the scene is waiting).
+    pub fn fluid_wake(&self) -> String {
+        format!("{}/fluid/wake", self.prefix)
+    }
+    /// Event: wakes the coordinator (a fluid status or fields are waiting).
+    pub fn coordinator_wake(&self) -> String {
+        format!("{}/coordinator/wake", self.prefix)
+    }
+}
+
+/// Publish-subscribe service of payload `P` and user header `H`.
+pub type PubSub<S, P, H> = publish_subscribe::PortFactory<S, P, H>;
+
+/// The services between the coordinator and the fluid participant.
+pub struct FluidServices<S: iceoryx2::service::Service> {
+    /// Scene text.
+    pub scene: PubSub<S, [u8], Header>,
+    /// Commands to the fluid.
+    pub command: PubSub<S, Command, ()>,
+    /// Fluid status.
+    pub status: PubSub<S, FluidStatus, ()>,
+    /// Field snapshots.
+    pub fields: PubSub<S, [f64], FieldHeader>,
+    /// Wakes the fluid.
+    pub fluid_wake: event::PortFactory<S>,
+    /// Wakes the coordinator.
+    pub coordinator_wake: event::PortFactory<S>,
+}
+
+fn key() -> Result<AttributeKey, String> {
+    AttributeKey::try_from(PROTOCOL_ATTRIBUTE).map_err(|e| format!("{e:?}"))
+}
+fn value() -> Result<AttributeValue, String> {
+    AttributeValue::try_from(PROTOCOL_VERSION.to_string().as_str()).map_err(|e| format!("{e:?}"))
+}
+fn specifier() -> Result<AttributeSpecifier, String> {
+    AttributeSpecifier::new()
+        .define(&key()?, &value()?)
+        .map_err(|e| format!("{e:?}"))
+}
+fn verifier() -> Result<AttributeVerifier, String> {
+    AttributeVerifier::new()
+        .require(&key()?, &value()?)
+        .map_err(|e| format!("{e:?}"))
+}
+fn name(s: &str) -> Result<ServiceName, ServiceError> {
+    ServiceName::new(s).map_err(|e| fail(s, "naming")(format!("{e:?}")))
+}
+
+/// Whether services are created (coordinator) or opened (participant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// Create the services (the coordinator, before it starts participants).
+    Create,
+    /// Open existing services (a participant), requiring the protocol version attribute.
+    Open,
+}
+
+macro_rules! pubsub {
+    ($node:expr, $side:expr, $name:expr, $builder:expr) => {{
+        let n = $name;
+        let b = $builder($node.service_builder(&name(&n)?));
+        match $side {
+            Side::Create => {
+                let spec = specifier().map_err(fail(&n, "defining attributes"))?;
+                b.create_with_attributes(&spec).map_err(|e| fail(&n, "create")(format!("{e:?}")))?
+            }
+            Side::Open => {
+                let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
+                b.open_with_attributes(&ver).map_err(|e| {
+                    fail(&n, "open")(format!(
+                        "{e:?} (the service must exist with protocol version {PROTOCOL_VERSION}, iceoryx2 {}, and the same message types)",
+                        crate::messages::ICEORYX2_VERSION
+                    ))
+                })?
+            }
+        }
+    }};
+}
+
+impl<S: iceoryx2::service::Service> FluidServices<S> {
+    /// Creates or opens the fluid services of run `run_id` on `node`.
+    pub fn new(node: &Node<S>, run_id: u64, side: Side) -> Result<FluidServices<S>, ServiceError> {
+        let names = ServiceNames::new(run_id);
+        let scene = pubsub!(
+            node,
+            side,
+            names.scene(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[u8]>()
+                .user_header::<Header>()
+                .max_publishers(1)
+                .max_subscribers(8)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+        );
+        let command = pubsub!(
+            node,
+            side,
+            names.fluid_command(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<Command>()
+                .max_publishers(1)
+                .max_subscribers(2)
+                .subscriber_max_buffer_size(8)
+        );
+        let status = pubsub!(
+            node,
+            side,
+            names.fluid_status(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<FluidStatus>()
+                .max_publishers(1)
+                .max_subscribers(4)
+                .subscriber_max_buffer_size(32)
+        );
+        let fields = pubsub!(
+            node,
+            side,
+            names.fluid_fields(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[f64]>()
+                .user_header::<FieldHeader>()
+                .max_publishers(1)
+                .max_subscribers(2)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+        );
+        let event = |n: String| -> Result<event::PortFactory<S>, ServiceError> {
+            let b = node
+                .service_builder(&name(&n)?)
+                .event()
+                .max_notifiers(4)
+                .max_listeners(2);
+            Ok(match side {
+                Side::Create => {
+                    let spec = specifier().map_err(fail(&n, "defining attributes"))?;
+                    b.create_with_attributes(&spec)
+                        .map_err(|e| fail(&n, "create")(format!("{e:?}")))?
+                }
+                Side::Open => {
+                    let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
+                    b.open_with_attributes(&ver)
+                        .map_err(|e| fail(&n, "open")(format!("{e:?}")))?
+                }
+            })
+        };
+        Ok(FluidServices {
+            scene,
+            command,
+            status,
+            fields,
+            fluid_wake: event(names.fluid_wake())?,
+            coordinator_wake: event(names.coordinator_wake())?,
+        })
+    }
+}
+
+/// A node with the default configuration (no config file lookup, no warning) named `name`.
+pub fn make_node<S: iceoryx2::service::Service>(node_name: &str) -> Result<Node<S>, ServiceError> {
+    let n = NodeName::new(node_name)
+        .map_err(|e| fail(node_name, "naming the node")(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&n)
+        .config(&Config::default())
+        .create::<S>()
+        .map_err(|e| fail(node_name, "creating the node")(format!("{e:?}")))
+}
