@@ -126,6 +126,7 @@ pub fn collide<const L: usize>(
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // index loops mirror the formulas
 mod tests {
     use super::*;
     use crate::d3q19::{E, Q, W, equilibrium};

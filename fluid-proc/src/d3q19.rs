@@ -72,6 +72,7 @@ pub fn equilibrium(rho: f64, u: [f64; 3]) -> [f64; Q] {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // index loops mirror the formulas
 mod tests {
     use super::*;
 

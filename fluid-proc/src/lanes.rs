@@ -35,7 +35,7 @@ macro_rules! lane_op {
             fn $method(self, rhs: Self) -> Self {
                 let mut out = self.0;
                 for (o, r) in out.iter_mut().zip(rhs.0) {
-                    *o = *o $op r;
+                    *o $op r;
                 }
                 Lanes(out)
             }
@@ -46,7 +46,7 @@ macro_rules! lane_op {
             fn $method(self, rhs: f64) -> Self {
                 let mut out = self.0;
                 for o in out.iter_mut() {
-                    *o = *o $op rhs;
+                    *o $op rhs;
                 }
                 Lanes(out)
             }
@@ -54,9 +54,9 @@ macro_rules! lane_op {
     };
 }
 
-lane_op!(Add, add, +);
-lane_op!(Sub, sub, -);
-lane_op!(Mul, mul, *);
+lane_op!(Add, add, +=);
+lane_op!(Sub, sub, -=);
+lane_op!(Mul, mul, *=);
 
 impl<const L: usize> Mul<Lanes<L>> for f64 {
     type Output = Lanes<L>;

@@ -282,7 +282,7 @@ impl FluidSolver {
             }
             let (r, ux, uy, uz) = (m.rho[node], m.ux[node], m.uy[node], m.uz[node]);
             let s2 = ux * ux + uy * uy + uz * uz;
-            if !(r.is_finite() && r > 0.0) || !s2.is_finite() {
+            if !(r.is_finite() && r > 0.0 && s2.is_finite()) {
                 let (quantity, value) = if !(r.is_finite() && r > 0.0) {
                     ("density", r)
                 } else {
@@ -315,10 +315,10 @@ impl FluidSolver {
         let n = self.lattice.len();
         let stride = self.stride();
         let mut j = [0.0; 3];
-        for i in 1..Q {
+        for (i, e) in E.iter().enumerate().skip(1) {
             let s: f64 = self.current[i * stride..i * stride + n].iter().sum();
-            for a in 0..3 {
-                j[a] += s * E[i][a] as f64;
+            for (ja, ea) in j.iter_mut().zip(e) {
+                *ja += s * *ea as f64;
             }
         }
         j

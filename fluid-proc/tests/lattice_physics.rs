@@ -1,5 +1,6 @@
 //! Physics tests of the lattice Boltzmann solver: conservation, forcing, walls, periodicity,
 //! and exactness of TRT bounce-back for plane Poiseuille flow.
+#![allow(clippy::needless_range_loop)] // index loops mirror the lattice formulas
 
 use fluid_proc::d3q19::{E, Q, W, equilibrium};
 use fluid_proc::kernel::Simd;

@@ -55,9 +55,9 @@ pub struct DuctCase {
 
 impl DuctCase {
     /// The paper channel refined k times: W = 50k, H = 15k, τ = 1, f = 2.22·10⁻⁶/k³ (same
-    /// Reynolds number as the paper's).
+    /// Reynolds number as the paper's). Refinement 0 gives an empty case, refused when run.
     pub fn paper(refinement: usize, collision: CollisionModel) -> DuctCase {
-        let k = refinement.max(1);
+        let k = refinement;
         DuctCase {
             refinement: k,
             collision,

@@ -274,11 +274,9 @@ fn supervise<S: iceoryx2::service::Service>(
     let reason;
     loop {
         let next_status = (step / run.status_interval + 1) * run.status_interval;
-        let next_field = if run.field_interval > 0 {
-            (step / run.field_interval + 1) * run.field_interval
-        } else {
-            u64::MAX
-        };
+        let next_field = step
+            .checked_div(run.field_interval)
+            .map_or(u64::MAX, |k| (k + 1) * run.field_interval);
         let target = next_status.min(next_field).min(total);
         let periodic_fields = run.field_interval > 0 && target % run.field_interval == 0;
         let want_fields = periodic_fields || (target == total && run.final_fields);

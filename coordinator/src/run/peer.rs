@@ -51,8 +51,21 @@ pub fn describe_exit(status: std::process::ExitStatus) -> String {
 
 impl Peer {
     /// Starts `exe` with `args` as a supervised child (stdin closed, output inherited).
+    ///
+    /// Descriptors other than stdin/stdout/stderr are not inherited: the HDF5 library opens files
+    /// without close-on-exec, and a child holding `results.h5` open would keep HDF5's file lock.
     pub fn spawn(name: &str, exe: &Path, args: &[String]) -> std::io::Result<Peer> {
-        let child = Command::new(exe).args(args).stdin(Stdio::null()).spawn()?;
+        let mut command = Command::new(exe);
+        command.args(args).stdin(Stdio::null());
+        // SAFETY: the closure runs between fork and exec and only calls the async-signal-safe
+        // `getrlimit` and `fcntl`.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut command, || {
+                mark_descriptors_close_on_exec();
+                Ok(())
+            });
+        }
+        let child = command.spawn()?;
         Ok(Peer::Process {
             name: name.to_owned(),
             child,
@@ -155,6 +168,27 @@ impl Peer {
                 if let Some(h) = handle.take() {
                     let _ = h.join();
                 }
+            }
+        }
+    }
+}
+
+/// Sets FD_CLOEXEC on every descriptor from 3 up to the soft descriptor limit (capped).
+fn mark_descriptors_close_on_exec() {
+    let mut limit = libc::rlimit {
+        rlim_cur: 1024,
+        rlim_max: 1024,
+    };
+    // SAFETY: plain system calls on a valid pointer and on integer descriptors.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) != 0 {
+            limit.rlim_cur = 1024;
+        }
+        let top = limit.rlim_cur.min(65_536) as i32;
+        for fd in 3..top {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            if flags >= 0 && flags & libc::FD_CLOEXEC == 0 {
+                libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
             }
         }
     }

@@ -1,0 +1,181 @@
+//! Scene parsing: every error names the file, the field, the value and what is allowed;
+//! overrides work like file edits; the derived numbers match SPEC.md §1.
+
+use protocol::scene::{
+    CollisionModel, Derived, SceneError, load_scene, parse_scene, scene_to_toml,
+};
+
+const BASE: &str = r#"
+[geometry]
+length = 300
+width = 50
+height = 15
+[geometry.constriction]
+start = 100
+length = 50
+width_ratio = 1.25
+[fluid]
+tau = 1.0
+body_force = [0.0, 0.0, 2.22e-6]
+[capsules]
+count = 38
+radius = 4.0
+capillary_number = 0.01
+[capsules.placement]
+region_z = [5.0, 95.0]
+seed = 1
+[run]
+steps = 1000
+"#;
+
+fn parse(text: &str, overrides: &[&str]) -> Result<protocol::scene::Scene, SceneError> {
+    let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    parse_scene(text, "test.toml", "test", &o)
+}
+
+fn message(text: &str, overrides: &[&str]) -> String {
+    parse(text, overrides)
+        .expect_err("must be rejected")
+        .to_string()
+}
+
+#[test]
+fn the_paper_scene_parses_and_derives_spec_numbers() {
+    let scene = parse(BASE, &[]).unwrap();
+    let d = Derived::of(&scene);
+    assert!(
+        (d.nominal_speed - 4.1625e-3).abs() < 1e-7,
+        "u_max {}",
+        d.nominal_speed
+    );
+    assert!((d.reynolds.unwrap() - 0.0999).abs() < 1e-4);
+    assert!((d.shear_rate - 3.33e-4).abs() < 1e-7);
+    assert!(
+        (d.shear_modulus.unwrap() - 0.0222).abs() < 1e-6,
+        "κ_s {}",
+        d.shear_modulus.unwrap()
+    );
+    assert_eq!(d.opening, Some(10));
+    assert_eq!(d.membrane_nodes, Some((642, 642 * 38)));
+    assert!((d.duct_centre_speed - 3.7e-4).abs() < 0.05e-4);
+    // SPEC §1: about 5e-5 mean speed upstream of a D = 10 opening; the series-resistance
+    // estimate ignores entrance losses and so is an upper bound of the same order.
+    let u = d.constricted_mean_speed.unwrap();
+    assert!(u > 4e-5 && u < 1.5e-4, "constricted mean speed {u}");
+    for (ca, ks) in [(0.001, 0.222), (0.005, 0.0444), (0.1, 0.00222)] {
+        let s = parse(BASE, &[&format!("capsules.capillary_number={ca}")]).unwrap();
+        let got = Derived::of(&s).shear_modulus.unwrap();
+        assert!((got - ks).abs() < 1e-3 * ks, "Ca {ca}: κ_s {got}");
+    }
+    // κ_s given instead gives Ca back.
+    let s = parse(
+        &BASE.replace("capillary_number = 0.01", "shear_modulus = 0.0222"),
+        &[],
+    )
+    .unwrap();
+    assert!((Derived::of(&s).capillary_number.unwrap() - 0.01).abs() < 1e-5);
+}
+
+#[test]
+fn unknown_fields_are_named_with_their_path() {
+    let m = message(&BASE.replace("tau = 1.0", "tua = 1.0"), &[]);
+    assert!(m.contains("test.toml") && m.contains("tua"), "{m}");
+    let m = message(&BASE.replace("seed = 1", "seed = 1\nsed = 2"), &[]);
+    assert!(m.contains("capsules.placement") && m.contains("sed"), "{m}");
+}
+
+#[test]
+fn out_of_range_values_name_field_value_and_rule() {
+    let m = message(BASE, &["fluid.tau=0.5"]);
+    assert!(
+        m.contains("fluid.tau") && m.contains("0.5") && m.contains("> 0.5"),
+        "{m}"
+    );
+    assert!(
+        m.contains("--set fluid.tau=0.5"),
+        "the override must be named: {m}"
+    );
+    let m = message(&BASE.replace("tau = 1.0", "tau = 0.3"), &[]);
+    assert!(m.starts_with("test.toml: field `fluid.tau` = 0.3"), "{m}");
+    let m = message(BASE, &["geometry.constriction.width_ratio=1.3"]);
+    assert!(m.contains("whole number"), "{m}");
+    let m = message(BASE, &["capsules.radius=8"]);
+    assert!(
+        m.contains("capsules.radius") && m.contains("smaller"),
+        "{m}"
+    );
+    let m = message(BASE, &["geometry.periodic=[\"x\"]"]);
+    assert!(
+        m.contains("geometry.periodic") && m.contains("\"z\""),
+        "{m}"
+    );
+    let m = message(BASE, &["run.steps=0"]);
+    assert!(m.contains("run.steps"), "{m}");
+    let m = message(BASE, &["geometry.constriction.start=280"]);
+    assert!(
+        m.contains("geometry.constriction") && m.contains("inside the channel"),
+        "{m}"
+    );
+    let m = message(BASE, &["capsules.shear_modulus=0.02"]);
+    assert!(m.contains("not both"), "{m}");
+}
+
+#[test]
+fn wrong_types_and_bad_syntax_are_clear() {
+    let m = message(&BASE.replace("steps = 1000", "steps = \"many\""), &[]);
+    assert!(m.contains("run.steps"), "{m}");
+    let m = message("[geometry\nlength = 3", &[]);
+    assert!(m.contains("not valid TOML"), "{m}");
+    let m = message(BASE, &["fluid.collision=lbgk"]);
+    assert!(
+        m.contains("fluid.collision") && m.contains("bgk") && m.contains("trt"),
+        "{m}"
+    );
+}
+
+#[test]
+fn overrides_apply_and_are_validated() {
+    let s = parse(
+        BASE,
+        &[
+            "fluid.collision=trt",
+            "run.steps=77",
+            "fluid.body_force=[0, 0, 1e-6]",
+        ],
+    )
+    .unwrap();
+    assert_eq!(s.fluid.collision, CollisionModel::Trt);
+    assert_eq!(s.run.steps, 77);
+    assert_eq!(s.fluid.body_force, [0.0, 0.0, 1e-6]);
+    let m = message(BASE, &["fluid"]);
+    assert!(
+        m.contains("--set fluid") && m.contains("path.to.field=value"),
+        "{m}"
+    );
+    let m = message(BASE, &["run.steps.x=1"]);
+    assert!(m.contains("`run.steps` is a value"), "{m}");
+    // The effective scene round-trips through its TOML rendering.
+    let again = parse(&scene_to_toml(&s), &[]).unwrap();
+    assert_eq!(again, s);
+}
+
+#[test]
+fn every_case_file_in_the_repository_is_valid() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            load_scene(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 2, "expected the case files in {}", dir.display());
+    let m = load_scene(&dir.join("no-such-case.toml"), &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        m.contains("no-such-case.toml") && m.contains("cannot read"),
+        "{m}"
+    );
+}

@@ -1,0 +1,94 @@
+//! The coordinator and the fluid participant end to end: handshake, step protocol, output,
+//! both in-process (iceoryx2 local services) and as real child processes.
+
+use clogsim_tests::{executable, small_duct};
+use coordinator::output::read_timeseries;
+use coordinator::run::{RunOptions, run_scene};
+
+fn run(in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary {
+    // SAFETY: set before any thread of this test reads it; all tests set the same value.
+    unsafe { std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc")) };
+    let scene = small_duct(8, 6, 4, 300, 100);
+    let opts = RunOptions {
+        out_dir: dir.to_path_buf(),
+        in_process,
+        threads: 1,
+        quiet: true,
+    };
+    run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
+}
+
+fn check_output(summary: &coordinator::run::RunSummary) {
+    assert_eq!(summary.steps, 300);
+    let series = read_timeseries(&summary.results).unwrap();
+    let steps: Vec<u64> = series.iter().map(|r| r.step).collect();
+    assert_eq!(steps, vec![100, 200, 300]);
+    for r in &series {
+        assert!((r.mass - 8.0 * 6.0 * 4.0).abs() < 1e-10, "mass {}", r.mass);
+    }
+    assert!(
+        series[2].flow_rate > series[0].flow_rate && series[0].flow_rate > 0.0,
+        "the flow accelerates from rest"
+    );
+    let file = hdf5::File::open(&summary.results).unwrap();
+    let v = file.dataset("fields/step_0000000300/velocity").unwrap();
+    assert_eq!(v.shape(), vec![4, 6, 8, 3]);
+    let uz: Vec<f64> = v.read_raw().unwrap();
+    // u_z near the centre (z=1, y=3, x=4) beats the corner; the cross-flow u_x, u_y is only the
+    // lattice's compressibility artefact (≈ 1e-6 of u_z), so a swapped axis would show.
+    let at = |z: usize, y: usize, x: usize, c: usize| uz[((z * 6 + y) * 8 + x) * 3 + c];
+    let centre = at(1, 3, 4, 2);
+    assert!(centre > 2.0 * at(1, 0, 0, 2) && centre > 0.0);
+    assert!(at(1, 3, 4, 0).abs() < 1e-4 * centre && at(1, 2, 1, 1).abs() < 1e-4 * centre);
+    let state: hdf5::types::VarLenUnicode = file.attr("run_state").unwrap().read_scalar().unwrap();
+    assert!(
+        state.as_str().starts_with("completed"),
+        "{}",
+        state.as_str()
+    );
+    assert!(summary.results.with_file_name("results.xmf").is_file());
+}
+
+#[test]
+fn fluid_in_process_handshake_steps_and_output() {
+    let dir = tempfile::tempdir().unwrap();
+    check_output(&run(true, dir.path()));
+}
+
+#[test]
+fn fluid_as_child_process_handshake_steps_and_output() {
+    let dir = tempfile::tempdir().unwrap();
+    check_output(&run(false, dir.path()));
+}
+
+/// In-process and inter-process runs give bit-identical results.
+#[test]
+fn process_and_in_process_runs_agree() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let ra = read_timeseries(&run(true, a.path()).results).unwrap();
+    let rb = read_timeseries(&run(false, b.path()).results).unwrap();
+    for (x, y) in ra.iter().zip(&rb) {
+        assert_eq!(
+            (x.step, x.mass, x.max_speed, x.flow_rate),
+            (y.step, y.mass, y.max_speed, y.flow_rate)
+        );
+    }
+}
+
+/// Two runs at once on one machine never meet: per-run service names.
+#[test]
+fn concurrent_runs_are_isolated() {
+    let handles: Vec<_> = (0..2)
+        .map(|_| {
+            std::thread::spawn(|| {
+                let dir = tempfile::tempdir().unwrap();
+                let s = run(false, dir.path());
+                (s.run_id, read_timeseries(&s.results).unwrap().len())
+            })
+        })
+        .collect();
+    let results: Vec<_> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+    assert_ne!(results[0].0, results[1].0);
+    assert_eq!(results[0].1, 3);
+    assert_eq!(results[1].1, 3);
+}
