@@ -5,8 +5,9 @@
 //! collides (see [`crate::collision`]) and its post-collision populations are written to the
 //! destination array. Storage is structure of arrays: population i of node n at `i·N + n`.
 //!
-//! Bulk runs are processed `L` nodes at a time; the lane count follows the SIMD width detected
-//! at start-up (AVX-512: 8, AVX2: 4, otherwise 2), with the same arithmetic in every case.
+//! Runs of nodes with one wall-link mask (see [`crate::plan`]) are processed `L` nodes at a time;
+//! the lane count follows the SIMD width detected at start-up (AVX-512: 8, AVX2: 4, otherwise 2),
+//! with the same arithmetic in every case.
 
 use rayon::prelude::*;
 
@@ -218,45 +219,75 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
         let (x0, x1) = (run.x0 as usize, run.x1 as usize);
-        if run.bulk {
-            let mut x = x0;
-            while x + L <= x1 {
-                unsafe { bulk_nodes::<L, COLLIDE, MOMENTS, F>(ctx, &source, row_base, x) };
-                x += L;
-            }
-            while x < x1 {
-                unsafe { bulk_nodes::<1, COLLIDE, MOMENTS, F>(ctx, &source, row_base, x) };
-                x += 1;
-            }
-        } else {
+        if run.wraps {
             for x in x0..x1 {
-                unsafe { boundary_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x) };
+                unsafe { wrapping_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x) };
             }
+            continue;
+        }
+        // Per velocity, where the run pulls from: the shifted neighbour row, or (bounced link)
+        // the opposite population of the node itself.
+        let mut from = source;
+        let mut bounced = run.mask;
+        while bounced != 0 {
+            let i = bounced.trailing_zeros() as usize;
+            bounced &= bounced - 1;
+            from[i] = (OPP[i] * ctx.stride + row_base) as isize;
+        }
+        let mut x = x0;
+        while x + L <= x1 {
+            unsafe { run_nodes::<L, COLLIDE, MOMENTS, F>(ctx, &from, row_base, x) };
+            x += L;
+        }
+        while x < x1 {
+            unsafe { run_nodes::<1, COLLIDE, MOMENTS, F>(ctx, &from, row_base, x) };
+            x += 1;
         }
     }
 }
 
-/// `L` bulk nodes starting at x: every pull source is a fluid node at a fixed offset.
+/// Elements ahead of the current load that are prefetched into cache: 38 concurrent streams are
+/// more than the hardware prefetchers follow.
+const PREFETCH_AHEAD: usize = 64;
+
+/// Hints the CPU to fetch the cache line at `p` (no effect on results; `p` may be anywhere).
 #[inline(always)]
-unsafe fn bulk_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+fn prefetch(p: *const f64) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetching never faults, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
+/// `L` nodes of one run starting at x: population i comes from `from[i] + x`.
+#[inline(always)]
+unsafe fn run_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
-    source: &[isize; Q],
+    from: &[isize; Q],
     row_base: usize,
     x: usize,
 ) {
     let mut f = [Lanes([0.0f64; L]); Q];
     let src = ctx.src.as_ptr();
     for i in 0..Q {
-        // SAFETY: bulk nodes have all 18 sources inside the lattice (checked by `Plan::new`).
-        f[i] = unsafe { (src.offset(source[i] + x as isize) as *const Lanes<L>).read_unaligned() };
+        // SAFETY: `Plan::new` checked that every non-bounced source of the run lies in the
+        // lattice without wrapping; bounced sources are the run's own nodes.
+        let p = unsafe { src.offset(from[i] + x as isize) };
+        if L > 1 {
+            prefetch(p.wrapping_add(PREFETCH_AHEAD));
+        }
+        f[i] = unsafe { (p as *const Lanes<L>).read_unaligned() };
     }
     unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x) };
 }
 
-/// One boundary node: links marked in the plan bounce back, the others are pulled, wrapping a
-/// periodic x edge.
+/// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back,
+/// the others are pulled with the wrap.
 #[inline(always)]
-unsafe fn boundary_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
     row_base: usize,

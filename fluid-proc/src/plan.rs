@@ -1,8 +1,10 @@
-//! The streaming plan, built once: for every z-y row its pull-source rows, and the runs of nodes
-//! that are *bulk* (all 18 pull sources are fluid nodes in the same relative place) or *boundary*
-//! (some link crosses a wall or a solid node, or wraps a periodic x edge). Solid nodes are skipped.
-//!
-//! Bulk runs are streamed without any test; boundary nodes look up their per-node link mask.
+//! The streaming plan, built once: for every z-y row its pull-source rows, and the runs of
+//! consecutive fluid nodes that share one *wall-link mask* (which of their 18 links cross a wall
+//! or a solid node and are bounced back). Within a run every population comes from the same
+//! relative place — the neighbour row shifted by −eᵢₓ, or, for a bounced link, the node itself —
+//! so a run streams as straight vector loads with no per-node test. Bulk nodes are the runs with
+//! mask 0. Only nodes whose pull source wraps a periodic x edge take a scalar path. Solid nodes
+//! are skipped.
 
 use crate::d3q19::{E, Q};
 use crate::lattice::{Lattice, wrap};
@@ -24,8 +26,10 @@ pub struct Run {
     pub x0: u32,
     /// One past the last x of the run.
     pub x1: u32,
-    /// `true`: bulk (no link tests); `false`: boundary (per-node link mask).
-    pub bulk: bool,
+    /// Bit i set: velocity i is bounced back (its pull source is a wall or solid node).
+    pub mask: u32,
+    /// `true`: some pull source wraps a periodic x edge; streamed node by node.
+    pub wraps: bool,
 }
 
 /// One z-y row of the lattice.
@@ -48,7 +52,7 @@ pub struct Plan {
     /// Runs of all rows, row after row.
     pub runs: Vec<Run>,
     /// Per node: bit i set when the pull source of velocity i (node − eᵢ) is a wall or solid
-    /// node, so that the population is bounced back from the node itself. Used for boundary nodes.
+    /// node, so that the population is bounced back from the node itself. Used by wrapping nodes.
     pub wall_links: Vec<u32>,
     /// Number of fluid nodes (updated per step).
     pub fluid_nodes: usize,
@@ -84,21 +88,19 @@ impl Plan {
                     }
                     fluid_nodes += 1;
                     let mut mask = 0u32;
-                    let mut bulk = true;
+                    let mut wraps = false;
                     for i in 1..Q {
                         let minus = [-E[i][0], -E[i][1], -E[i][2]];
                         if lattice.neighbour(x, y, z, minus).is_none() {
                             mask |= 1 << i;
-                            bulk = false;
-                        }
-                        let sx = x as i64 - E[i][0] as i64;
-                        if sx < 0 || sx >= nx as i64 || source_rows[i] == NO_ROW {
-                            bulk = false;
+                        } else {
+                            let sx = x as i64 - E[i][0] as i64;
+                            wraps |= sx < 0 || sx >= nx as i64;
                         }
                     }
                     wall_links[node] = mask;
                     match &mut current {
-                        Some(r) if r.bulk == bulk => r.x1 = x as u32 + 1,
+                        Some(r) if r.mask == mask && !r.wraps && !wraps => r.x1 = x as u32 + 1,
                         _ => {
                             if let Some(r) = current.take() {
                                 runs.push(r);
@@ -106,7 +108,8 @@ impl Plan {
                             current = Some(Run {
                                 x0: x as u32,
                                 x1: x as u32 + 1,
-                                bulk,
+                                mask,
+                                wraps,
                             });
                         }
                     }
