@@ -18,9 +18,7 @@ pub fn lbm_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) -> Vec<f6
     (0..repeats)
         .map(|_| {
             let t = Instant::now();
-            for _ in 0..steps {
-                solver.advance(false);
-            }
+            solver.advance_by(steps);
             solver.fluid_nodes() as f64 * steps as f64 / t.elapsed().as_secs_f64() / 1e6
         })
         .collect()
@@ -28,13 +26,11 @@ pub fn lbm_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) -> Vec<f6
 
 /// MLUPS of pull streaming alone (no collision) on the solver's lattice.
 pub fn copy_ceiling_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) -> Vec<f64> {
-    solver.stream_only();
+    solver.stream_only(1);
     (0..repeats)
         .map(|_| {
             let t = Instant::now();
-            for _ in 0..steps {
-                solver.stream_only();
-            }
+            solver.stream_only(steps);
             solver.fluid_nodes() as f64 * steps as f64 / t.elapsed().as_secs_f64() / 1e6
         })
         .collect()

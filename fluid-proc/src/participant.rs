@@ -227,6 +227,8 @@ fn serve<S: iceoryx2::service::Service>(
     })?;
     tracing::info!(nodes = lattice.len(), fluid_nodes, threads, simd = ?solver.simd(), "fluid ready");
 
+    // Measured steps per second, for batch sizes.
+    let mut rate: f64 = 1.0;
     loop {
         link.wait(Duration::from_millis(500))?;
         while let Some(sample) = commands.receive().map_err(io("fluid/command", "receive"))? {
@@ -251,8 +253,13 @@ fn serve<S: iceoryx2::service::Service>(
             let t0 = Instant::now();
             let mut beat = Instant::now();
             while solver.step() < cmd.target_step {
-                let last = solver.step() + 1 == cmd.target_step;
-                solver.advance(last);
+                // Batches of about a quarter second, so that heartbeats flow while the pool
+                // runs whole batches without handing it a job per step.
+                let batch = (rate * 0.25).clamp(1.0, 1e9) as u64;
+                let batch = batch.min(cmd.target_step - solver.step());
+                let tb = Instant::now();
+                solver.advance_by(batch);
+                rate = batch as f64 / tb.elapsed().as_secs_f64().max(1e-9);
                 if beat.elapsed() > Duration::from_millis(500) {
                     beat = Instant::now();
                     let step = solver.step();

@@ -78,7 +78,7 @@ pub struct FluidSolver {
     relax: Relaxation,
     body_force: [f64; 3],
     step: u64,
-    pool: rayon::ThreadPool,
+    pool: std::sync::Arc<rayon::ThreadPool>,
     simd: Simd,
 }
 
@@ -132,7 +132,7 @@ impl FluidSolver {
             relax,
             body_force,
             step: 0,
-            pool,
+            pool: std::sync::Arc::new(pool),
             simd: Simd::detect(),
         })
     }
@@ -200,15 +200,32 @@ impl FluidSolver {
 
     /// Advances one step; with `store_moments`, ρ and u of this step are kept in [`Self::moments`].
     pub fn advance(&mut self, store_moments: bool) {
-        self.run(Operation::StreamCollide, store_moments);
+        self.run(Operation::StreamCollide, 1, store_moments);
     }
 
-    /// One step of pull streaming without collision (the copy ceiling of the benchmark).
-    pub fn stream_only(&mut self) {
-        self.run(Operation::StreamOnly, false);
+    /// Advances `steps` steps, storing the moments at the last one. The whole batch runs inside
+    /// the solver's thread pool, so the time loop allocates nothing (one job is handed to the
+    /// pool per batch, not per step).
+    pub fn advance_by(&mut self, steps: u64) {
+        self.run(Operation::StreamCollide, steps, true);
     }
 
-    fn run(&mut self, op: Operation, store_moments: bool) {
+    /// `steps` steps of pull streaming without collision (the copy ceiling of the benchmark).
+    pub fn stream_only(&mut self, steps: u64) {
+        self.run(Operation::StreamOnly, steps, false);
+    }
+
+    fn run(&mut self, op: Operation, steps: u64, store_last: bool) {
+        let pool = self.pool.clone();
+        pool.install(|| {
+            for k in 0..steps {
+                self.step_in_pool(op, store_last && k + 1 == steps);
+            }
+        });
+    }
+
+    /// One step; must run inside `self.pool` (the kernel's parallel loop uses the current pool).
+    fn step_in_pool(&mut self, op: Operation, store_moments: bool) {
         let n = self.lattice.len();
         let nx = self.lattice.nx;
         let force = UniformForce(self.body_force);
@@ -225,19 +242,11 @@ impl FluidSolver {
             uy: &mut self.moments.uy,
             uz: &mut self.moments.uz,
         });
-        self.pool
-            .install(|| stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd));
+        stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd);
         std::mem::swap(&mut self.current, &mut self.next);
         self.step += 1;
         if store_moments {
             self.moments.step = self.step;
-        }
-    }
-
-    /// Advances `steps` steps, storing the moments at the last one.
-    pub fn advance_by(&mut self, steps: u64) {
-        for k in 0..steps {
-            self.advance(k + 1 == steps);
         }
     }
 

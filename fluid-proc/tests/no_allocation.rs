@@ -1,0 +1,63 @@
+//! The time loop allocates nothing: a counting global allocator watches 200 steps (in batches,
+//! with moments at the end of each) on a lattice with walls, a block and periodic edges, on 2 threads.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use fluid_proc::{FluidSolver, Lattice, Relaxation};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn stepping_does_not_allocate() {
+    let mut lattice = Lattice::open_box(24, 9, 40, [true, false, true]);
+    for z in 15..25 {
+        for y in 0..9 {
+            for x in (0..8).chain(16..24) {
+                let i = lattice.index(x, y, z);
+                lattice.solid[i] = true;
+            }
+        }
+    }
+    let mut solver = FluidSolver::new(
+        lattice,
+        Relaxation::trt(0.9, 3.0 / 16.0),
+        [0.0, 0.0, 1e-5],
+        1.0,
+        2,
+    )
+    .unwrap();
+    // Warm-up: the pool's threads start and settle.
+    solver.advance_by(20);
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..10 {
+        solver.advance_by(20);
+    }
+    let status = solver.status().unwrap();
+    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 200 steps",
+        after - before
+    );
+    assert!(status.max_speed > 0.0);
+}
