@@ -89,12 +89,11 @@ impl Plan {
                     fluid_nodes += 1;
                     let mut mask = 0u32;
                     let mut wraps = false;
-                    for i in 1..Q {
-                        let minus = [-E[i][0], -E[i][1], -E[i][2]];
-                        if lattice.neighbour(x, y, z, minus).is_none() {
+                    for (i, e) in E.iter().enumerate().skip(1) {
+                        if lattice.neighbour(x, y, z, [-e[0], -e[1], -e[2]]).is_none() {
                             mask |= 1 << i;
                         } else {
-                            let sx = x as i64 - E[i][0] as i64;
+                            let sx = x as i64 - e[0] as i64;
                             wraps |= sx < 0 || sx >= nx as i64;
                         }
                     }
