@@ -225,9 +225,8 @@ fn dispatch(cli: Cli) -> Result<()> {
 
 fn duct_command(out: &std::path::Path, refinements: Vec<usize>, threads: usize) -> Result<()> {
     use coordinator::report::{
-        DuctOptions, duct_report, format_table, observed_order, plot_error_vs_time, write_csv,
+        DuctOptions, duct_report, format_table, plot_error_vs_time, write_csv,
     };
-    use protocol::scene::CollisionModel;
     let opts = DuctOptions {
         refinements,
         threads,
@@ -235,12 +234,6 @@ fn duct_command(out: &std::path::Path, refinements: Vec<usize>, threads: usize) 
     };
     let results = duct_report(&opts)?;
     print!("{}", format_table(&results));
-    for (name, model) in [("BGK", CollisionModel::Bgk), ("TRT", CollisionModel::Trt)] {
-        match observed_order(&results, model) {
-            Some(p) => println!("observed order of the L2 error, {name}: {p:.2}"),
-            None => println!("observed order of the L2 error, {name}: needs two refinements"),
-        }
-    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let csv = out.join("duct-flow.csv");
     let png = out.join("duct-flow.png");

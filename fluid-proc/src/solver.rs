@@ -173,12 +173,10 @@ impl FluidSolver {
         self.simd
     }
 
-    /// Overrides the SIMD level (for benchmarks and tests; must be supported by the CPU).
+    /// Overrides the SIMD level (for benchmarks and tests).
+    /// Levels the CPU cannot run are ignored (the current level stays).
     pub fn set_simd(&mut self, simd: Simd) {
-        if simd == Simd::Baseline
-            || simd == Simd::detect()
-            || (simd == Simd::Avx2 && Simd::detect() == Simd::Avx512)
-        {
+        if simd.supported() {
             self.simd = simd;
         }
     }
