@@ -1,8 +1,14 @@
-//! clogsim's membrane side. So far: the capsule mesh (an icosphere) with its reference state.
-//! The finite-element mechanics (issue 3) and the participant loop (issue 4) build on it.
+//! clogsim's membrane side: capsule meshes and their mechanics (SPEC.md §3).
 //!
-//! Lattice units throughout; symbols as in SPEC.md §3.
+//! Lattice units throughout; κ_s is the surface shear modulus G_s (the literature's E_s = 3κ_s).
 
+pub mod bending;
+pub mod health;
 pub mod icosphere;
+pub mod placement;
+pub mod reference;
+pub mod repulsion;
+pub mod strain;
+pub mod volume;
 
 pub use icosphere::{Mesh, MeshError, icosphere};
