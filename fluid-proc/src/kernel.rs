@@ -265,25 +265,24 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
 /// more than the hardware prefetchers follow.
 const PREFETCH_AHEAD: usize = 64;
 
+/// Prefetch hint: the line will be read.
+#[cfg(target_arch = "x86_64")]
+const FOR_READ: i32 = std::arch::x86_64::_MM_HINT_T0;
+/// Prefetch hint: the line will be written.
+#[cfg(target_arch = "x86_64")]
+const FOR_WRITE: i32 = std::arch::x86_64::_MM_HINT_ET0;
+#[cfg(not(target_arch = "x86_64"))]
+const FOR_READ: i32 = 0;
+#[cfg(not(target_arch = "x86_64"))]
+const FOR_WRITE: i32 = 1;
+
 /// Hints the CPU to fetch the cache line at `p` (no effect on results; `p` may be anywhere).
 #[inline(always)]
-fn prefetch(p: *const f64) {
+fn prefetch<const HINT: i32>(p: *const f64) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: prefetching never faults, whatever the address.
     unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p as *const i8)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = p;
-}
-
-/// Hints the CPU to fetch the cache line at `p` for writing (no effect on results).
-#[inline(always)]
-fn prefetch_for_write(p: *mut f64) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: prefetching never faults, whatever the address.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_ET0 }>(p as *const i8)
+        std::arch::x86_64::_mm_prefetch::<HINT>(p as *const i8)
     };
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;
@@ -304,7 +303,7 @@ unsafe fn run_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F:
         // lattice without wrapping; bounced sources are the run's own nodes.
         let p = unsafe { src.offset(from[i] + x as isize) };
         if L > 1 {
-            prefetch(p.wrapping_add(PREFETCH_AHEAD));
+            prefetch::<FOR_READ>(p.wrapping_add(PREFETCH_AHEAD));
         }
         f[i] = unsafe { (p as *const Lanes<L>).read_unaligned() };
     }
@@ -362,7 +361,7 @@ unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: Fo
         // SAFETY: node + L ≤ N and this row is written by this task only.
         let p = unsafe { dst.add(i * ctx.stride + node) };
         if L > 1 {
-            prefetch_for_write(p.wrapping_add(PREFETCH_AHEAD));
+            prefetch::<FOR_WRITE>(p.wrapping_add(PREFETCH_AHEAD));
         }
         unsafe { (p as *mut Lanes<L>).write_unaligned(*fi) };
     }

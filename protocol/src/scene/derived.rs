@@ -160,7 +160,7 @@ impl fmt::Display for Derived {
         if let (Some(d), Some(u)) = (self.opening, self.constricted_mean_speed) {
             writeln!(
                 out,
-                "  constriction          D = {d} nodes; estimated mean speed upstream {u:.4e} (sections in series)"
+                "  constriction          D = {d} nodes; mean speed upstream ≤ {u:.4e} (duct sections in series, an upper bound: entrance losses ignored)"
             )?;
         }
         writeln!(
