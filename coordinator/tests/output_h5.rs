@@ -2,9 +2,10 @@
 //! hdf5 crate (and h5py where available), the XDMF sidecar, and crash safety.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use coordinator::output::*;
+use coordinator::run::peer::command_without_inherited_descriptors;
 use hdf5::types::VarLenUnicode;
 
 /// Lattice of the tests: nx = 3, ny = 2, nz = 4 (all different, so an axis mix-up shows).
@@ -241,7 +242,7 @@ fn killed_writer_leaves_readable_file() {
         std::process::abort();
     }
     let dir = tempfile::tempdir().expect("tempdir");
-    let status = Command::new(std::env::current_exe().unwrap())
+    let status = command_without_inherited_descriptors(std::env::current_exe().unwrap())
         .args([
             "killed_writer_leaves_readable_file",
             "--exact",
@@ -312,7 +313,7 @@ print("h5py check ok")
 
 #[test]
 fn h5py_reads_the_file() {
-    let importable = Command::new("python3")
+    let importable = command_without_inherited_descriptors("python3")
         .args(["-c", "import h5py, numpy"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -324,7 +325,7 @@ fn h5py_reads_the_file() {
     }
     let dir = tempfile::tempdir().expect("tempdir");
     write_test_file(dir.path());
-    let out = Command::new("python3")
+    let out = command_without_inherited_descriptors("python3")
         .args(["-c", H5PY_CHECK])
         .arg(dir.path())
         .arg(SCENE)

@@ -2,7 +2,9 @@
 //! and leaves a valid results file with what was written so far.
 
 use std::io::Read;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
+
+use coordinator::run::peer::command_without_inherited_descriptors;
 use std::time::{Duration, Instant};
 
 use clogsim_tests::executable;
@@ -53,7 +55,7 @@ fn run_and_signal(
     let dir = tempfile::tempdir().unwrap();
     let scene = write_scene(dir.path());
     let out = dir.path().join("out");
-    let mut clogsim = Command::new(executable("clogsim"))
+    let mut clogsim = command_without_inherited_descriptors(executable("clogsim"))
         .arg("run")
         .arg(&scene)
         .arg("--out")

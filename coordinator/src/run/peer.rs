@@ -55,16 +55,8 @@ impl Peer {
     /// Descriptors other than stdin/stdout/stderr are not inherited: the HDF5 library opens files
     /// without close-on-exec, and a child holding `results.h5` open would keep HDF5's file lock.
     pub fn spawn(name: &str, exe: &Path, args: &[String]) -> std::io::Result<Peer> {
-        let mut command = Command::new(exe);
+        let mut command = command_without_inherited_descriptors(exe);
         command.args(args).stdin(Stdio::null());
-        // SAFETY: the closure runs between fork and exec and only calls the async-signal-safe
-        // `getrlimit` and `fcntl`.
-        unsafe {
-            std::os::unix::process::CommandExt::pre_exec(&mut command, || {
-                mark_descriptors_close_on_exec();
-                Ok(())
-            });
-        }
         let child = command.spawn()?;
         Ok(Peer::Process {
             name: name.to_owned(),
@@ -173,14 +165,41 @@ impl Peer {
     }
 }
 
-/// Sets FD_CLOEXEC on every descriptor from 3 up to the soft descriptor limit (capped).
-fn mark_descriptors_close_on_exec() {
-    let mut limit = libc::rlimit {
-        rlim_cur: 1024,
-        rlim_max: 1024,
-    };
-    // SAFETY: plain system calls on a valid pointer and on integer descriptors.
+/// A `Command` for `exe` whose child inherits only stdin, stdout and stderr. Use it for every
+/// child started while HDF5 files may be open: the HDF5 library opens files without
+/// close-on-exec, and a child holding such a descriptor keeps HDF5's lock on the file.
+pub fn command_without_inherited_descriptors(exe: impl AsRef<std::ffi::OsStr>) -> Command {
+    let mut command = Command::new(exe);
+    // SAFETY: the closure runs between fork and exec and only makes async-signal-safe system
+    // calls (`close_range`, `getrlimit`, `fcntl`).
     unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut command, || {
+            mark_descriptors_close_on_exec();
+            Ok(())
+        });
+    }
+    command
+}
+
+/// Sets FD_CLOEXEC on every descriptor from 3 up: one `close_range(…, CLOSE_RANGE_CLOEXEC)`
+/// call (Linux ≥ 5.11), else a loop up to the soft descriptor limit (capped).
+fn mark_descriptors_close_on_exec() {
+    const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
+    // SAFETY: plain system calls on integer descriptors and a valid pointer.
+    unsafe {
+        if libc::syscall(
+            libc::SYS_close_range,
+            3 as libc::c_uint,
+            libc::c_uint::MAX,
+            CLOSE_RANGE_CLOEXEC,
+        ) == 0
+        {
+            return;
+        }
+        let mut limit = libc::rlimit {
+            rlim_cur: 1024,
+            rlim_max: 1024,
+        };
         if libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) != 0 {
             limit.rlim_cur = 1024;
         }
