@@ -91,6 +91,16 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Time of all membrane forces of the paper's 38 capsules (strain, volume, bending,
+    /// repulsion) on 1 and all threads, with ns per triangle.
+    Membrane {
+        /// Repeats (each 10 evaluations).
+        #[arg(long, default_value_t = 7)]
+        repeats: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -209,6 +219,17 @@ fn dispatch(cli: Cli) -> Result<()> {
             refinements,
             if threads == 0 { all_threads() } else { threads },
         ),
+        Cmd::Bench {
+            which: BenchCmd::Membrane { repeats, json },
+        } => {
+            let b = coordinator::bench_membrane::bench_membrane(repeats.max(1), all_threads())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&b)?);
+            } else {
+                print!("{}", coordinator::bench_membrane::format_membrane_bench(&b));
+            }
+            Ok(())
+        }
         Cmd::Bench {
             which: BenchCmd::Fluid { repeats, json },
         } => {

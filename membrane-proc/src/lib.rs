@@ -3,6 +3,7 @@
 //! Lattice units throughout; κ_s is the surface shear modulus G_s (the literature's E_s = 3κ_s).
 
 pub mod bending;
+pub mod capsule_set;
 pub mod health;
 pub mod icosphere;
 pub mod placement;
@@ -11,4 +12,5 @@ pub mod repulsion;
 pub mod strain;
 pub mod volume;
 
+pub use capsule_set::{CapsuleError, CapsuleSet, ForceSummary, Law};
 pub use icosphere::{Mesh, MeshError, icosphere};

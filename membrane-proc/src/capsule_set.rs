@@ -1,0 +1,248 @@
+//! All capsules of a scene: one shared reference state, the nodes of every capsule in one flat
+//! array, and the assembly of every membrane force — strain, volume and bending per capsule, in
+//! parallel over capsules; repulsion across capsules and against walls and blocks.
+//!
+//! Moduli (SPEC.md §1, §3): κ_s from the scene (given, or ρνrγ̇/Ca), κ_b = B κ_s r², κ_v and ε̄ as
+//! given. Positions and forces are lattice units; all workspaces are allocated once, so
+//! computing forces allocates nothing.
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+use protocol::scene::{Derived, MembraneModel, Scene};
+use rayon::prelude::*;
+
+use crate::bending::{BendingWorkspace, add_bending_forces};
+use crate::icosphere::{Mesh, MeshError, icosphere};
+use crate::placement::{PlacementError, place_capsules};
+use crate::reference::{Reference, ReferenceError};
+use crate::repulsion::{
+    Repulsion, RepulsionError, RepulsionStats, RepulsionWorkspace, Walls, add_repulsion,
+};
+use crate::strain::{NeoHookean, Skalak, add_strain_forces};
+use crate::volume::add_volume_forces;
+
+/// Why a capsule set cannot be built or its forces computed.
+#[derive(Debug, thiserror::Error)]
+pub enum CapsuleError {
+    /// The scene has no `[capsules]` table.
+    #[error("the scene has no [capsules] table")]
+    NoCapsules,
+    /// The mesh could not be built.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// The reference state is degenerate.
+    #[error(transparent)]
+    Reference(#[from] ReferenceError),
+    /// The capsules could not be placed.
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+    /// Walls or repulsion input.
+    #[error(transparent)]
+    Repulsion(#[from] RepulsionError),
+    /// No shear modulus could be derived.
+    #[error("capsules.shear_modulus could not be derived from the scene")]
+    Modulus,
+    /// The thread pool could not be built.
+    #[error("cannot start {threads} membrane threads: {message}")]
+    Threads {
+        /// Requested threads.
+        threads: usize,
+        /// Why.
+        message: String,
+    },
+}
+
+/// The strain law of a capsule set (static dispatch per triangle).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Law {
+    /// Neo-Hookean (the paper's form).
+    NeoHookean(NeoHookean),
+    /// Skalak.
+    Skalak(Skalak),
+}
+
+/// Energies of one force evaluation (lattice units), summed over capsules.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ForceSummary {
+    /// Σ strain energy E_s.
+    pub strain: f64,
+    /// Σ volume energy E_v.
+    pub volume: f64,
+    /// Σ discrete Helfrich energy E_b.
+    pub bending: f64,
+    /// Repulsion contacts and distances.
+    pub repulsion: RepulsionStats,
+}
+
+/// Energies of one capsule.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct CapsuleEnergy {
+    strain: f64,
+    volume: f64,
+    bending: f64,
+}
+
+/// The capsules of a scene with their mechanics.
+pub struct CapsuleSet {
+    /// Reference mesh (centred at the origin).
+    pub mesh: Mesh,
+    /// Shared reference state.
+    pub reference: Reference,
+    /// Nodes per capsule.
+    pub nodes_per_capsule: usize,
+    /// Node positions of all capsules, capsule after capsule.
+    pub positions: Vec<Vector3<f64>>,
+    /// Node forces of all capsules (output of [`CapsuleSet::compute_forces`]).
+    pub forces: Vec<Vector3<f64>>,
+    /// Strain law.
+    pub law: Law,
+    /// κ_v: volume modulus.
+    pub kappa_v: f64,
+    /// κ_b: bending modulus (0: bending off).
+    pub kappa_b: f64,
+    /// Short-range repulsion.
+    pub repulsion: Repulsion,
+    walls: Walls,
+    bending: Vec<BendingWorkspace>,
+    repulsion_ws: RepulsionWorkspace,
+    energies: Vec<CapsuleEnergy>,
+    pool: Arc<rayon::ThreadPool>,
+}
+
+impl CapsuleSet {
+    /// Meshes, places and equips the capsules of a validated scene; `threads` = 0: all cores.
+    pub fn from_scene(scene: &Scene, threads: usize) -> Result<CapsuleSet, CapsuleError> {
+        let caps = scene.capsules.as_ref().ok_or(CapsuleError::NoCapsules)?;
+        let mesh = icosphere(caps.mesh_level, caps.radius)?;
+        let reference = Reference::new(&mesh)?;
+        let centres = place_capsules(scene)?;
+        let kappa_s = Derived::of(scene)
+            .shear_modulus
+            .ok_or(CapsuleError::Modulus)?;
+        let law = match caps.model {
+            MembraneModel::NeoHookean => Law::NeoHookean(NeoHookean {
+                shear_modulus: kappa_s,
+            }),
+            MembraneModel::Skalak => Law::Skalak(Skalak {
+                shear_modulus: kappa_s,
+                c: caps.skalak_c,
+            }),
+        };
+        let npc = mesh.nodes.len();
+        let mut positions = Vec::with_capacity(npc * centres.len());
+        for c in &centres {
+            positions.extend(mesh.nodes.iter().map(|p| p + c));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("membrane-{i}"))
+            .build()
+            .map_err(|e| CapsuleError::Threads {
+                threads,
+                message: e.to_string(),
+            })?;
+        Ok(CapsuleSet {
+            forces: vec![Vector3::zeros(); positions.len()],
+            bending: (0..centres.len())
+                .map(|_| BendingWorkspace::new(npc))
+                .collect(),
+            repulsion_ws: RepulsionWorkspace::new(centres.len(), npc),
+            energies: vec![CapsuleEnergy::default(); centres.len()],
+            walls: Walls::from_scene(scene)?,
+            repulsion: Repulsion::from_capsules(caps),
+            kappa_b: caps.bending_ratio * kappa_s * caps.radius * caps.radius,
+            kappa_v: caps.volume_modulus,
+            law,
+            positions,
+            nodes_per_capsule: npc,
+            reference,
+            mesh,
+            pool: Arc::new(pool),
+        })
+    }
+
+    /// Number of capsules.
+    pub fn count(&self) -> usize {
+        self.energies.len()
+    }
+
+    /// Threads of the pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Runs `body` inside the set's thread pool; force evaluations inside then hand no job to
+    /// the pool from outside (the time loop of a participant runs this way).
+    pub fn in_pool<R: Send>(&mut self, body: impl FnOnce(&mut CapsuleSet) -> R + Send) -> R {
+        let pool = self.pool.clone();
+        pool.install(|| body(self))
+    }
+
+    /// Clears `forces` and adds strain, volume and bending forces of every capsule (parallel
+    /// over capsules). Returns the summed energies (repulsion stats empty).
+    pub fn compute_internal_forces(&mut self) -> ForceSummary {
+        let pool = self.pool.clone();
+        pool.install(|| {
+            let npc = self.nodes_per_capsule;
+            let (law, reference, kv, kb) = (self.law, &self.reference, self.kappa_v, self.kappa_b);
+            let triangles = &reference.triangles;
+            self.positions
+                .par_chunks(npc)
+                .zip(self.forces.par_chunks_mut(npc))
+                .zip(self.bending.par_iter_mut())
+                .zip(self.energies.par_iter_mut())
+                .for_each(|(((x, f), ws), e)| {
+                    f.fill(Vector3::zeros());
+                    e.strain = match &law {
+                        Law::NeoHookean(l) => add_strain_forces(l, reference, x, f),
+                        Law::Skalak(l) => add_strain_forces(l, reference, x, f),
+                    };
+                    e.volume = add_volume_forces(kv, reference, x, f);
+                    e.bending = add_bending_forces(kb, triangles, x, ws, f);
+                });
+        });
+        let mut s = ForceSummary::default();
+        for e in &self.energies {
+            s.strain += e.strain;
+            s.volume += e.volume;
+            s.bending += e.bending;
+        }
+        s
+    }
+
+    /// Adds capsule–capsule and capsule–wall repulsion to `forces` (cell lists).
+    pub fn add_repulsion_forces(&mut self) -> Result<RepulsionStats, CapsuleError> {
+        Ok(add_repulsion(
+            &self.repulsion,
+            &self.walls,
+            &self.positions,
+            self.nodes_per_capsule,
+            &mut self.repulsion_ws,
+            &mut self.forces,
+        )?)
+    }
+
+    /// Deforms every capsule about its centroid: stretches (sx, sy, sz) along the axes and a
+    /// seeded radial wobble of relative amplitude `wobble` (benchmarks and tests use it to get
+    /// every force term non-zero).
+    pub fn stretch(&mut self, stretch: [f64; 3], wobble: f64, seed: u64) {
+        let npc = self.nodes_per_capsule;
+        let mut rng = crate::placement::Rng::new(seed);
+        for capsule in self.positions.chunks_mut(npc) {
+            let c = capsule.iter().sum::<Vector3<f64>>() / npc as f64;
+            for p in capsule.iter_mut() {
+                let w = 1.0 + wobble * (2.0 * rng.next_f64() - 1.0);
+                let d = *p - c;
+                *p = c + Vector3::new(d.x * stretch[0], d.y * stretch[1], d.z * stretch[2]) * w;
+            }
+        }
+    }
+
+    /// All membrane forces at the current positions: internal forces, then repulsion.
+    pub fn compute_forces(&mut self) -> Result<ForceSummary, CapsuleError> {
+        let mut s = self.compute_internal_forces();
+        s.repulsion = self.add_repulsion_forces()?;
+        Ok(s)
+    }
+}
