@@ -107,25 +107,36 @@ impl BendingWorkspace {
     }
 }
 
-/// Corner cotangents, corner angles (radians) and the normal (p1 − p0) × (p2 − p0), of length
-/// 2A_T, of the triangle (p0, p1, p2); `None` for a degenerate (zero-area) triangle.
+/// Corner cotangents and the normal (p1 − p0) × (p2 − p0), of length 2A_T, of the triangle
+/// (p0, p1, p2); `None` for a degenerate (zero-area) triangle. cot θ_k = (u·v)/|u × v| with u, v
+/// the edges leaving corner k.
 #[inline]
-fn corner_geometry(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], Vector3<f64>)> {
+fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], f64, Vector3<f64>)> {
     let cross = (p[1] - p[0]).cross(&(p[2] - p[0]));
     let twice_area = cross.norm();
     if twice_area.is_nan() || twice_area <= 0.0 {
         return None;
     }
     let mut cot = [0.0; 3];
-    let mut angle = [0.0; 3];
+    let mut dot = [0.0; 3];
     for k in 0..3 {
         let u = p[(k + 1) % 3] - p[k];
         let v = p[(k + 2) % 3] - p[k];
-        let dot = u.dot(&v);
-        cot[k] = dot / twice_area;
-        angle[k] = twice_area.atan2(dot);
+        dot[k] = u.dot(&v);
+        cot[k] = dot[k] / twice_area;
     }
-    Some((cot, angle, cross))
+    Some((cot, dot, twice_area, cross))
+}
+
+/// Corner cotangents, corner angles (radians) and the normal of the triangle (see
+/// [`corner_cotangents`]). Two angles come from atan2(|u × v|, u·v), the third from the angle sum
+/// π of a flat triangle (one transcendental call fewer per triangle).
+#[inline]
+fn corner_geometry(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], Vector3<f64>)> {
+    let (cot, dot, twice_area, cross) = corner_cotangents(p)?;
+    let a0 = twice_area.atan2(dot[0]);
+    let a1 = twice_area.atan2(dot[1]);
+    Some((cot, [a0, a1, PI - a0 - a1], cross))
 }
 
 #[inline]
@@ -204,7 +215,7 @@ fn compute_laplacian_h(
     ws.laplacian_h.fill(0.0);
     for triangle in triangles {
         let (idx, p) = corners(triangle, positions);
-        let Some((cot, _, _)) = corner_geometry(&p) else {
+        let Some((cot, _, _, _)) = corner_cotangents(&p) else {
             continue;
         };
         for k in 0..3 {
