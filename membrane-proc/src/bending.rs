@@ -111,7 +111,7 @@ impl BendingWorkspace {
 /// (p0, p1, p2); `None` for a degenerate (zero-area) triangle. cot θ_k = (u·v)/|u × v| with u, v
 /// the edges leaving corner k.
 #[inline]
-fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], f64, Vector3<f64>)> {
+fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<TriangleCorners> {
     let cross = (p[1] - p[0]).cross(&(p[2] - p[0]));
     let twice_area = cross.norm();
     if twice_area.is_nan() || twice_area <= 0.0 {
@@ -125,7 +125,24 @@ fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], f64, 
         dot[k] = u.dot(&v);
         cot[k] = dot[k] / twice_area;
     }
-    Some((cot, dot, twice_area, cross))
+    Some(TriangleCorners {
+        cot,
+        dot,
+        twice_area,
+        cross,
+    })
+}
+
+/// Per-corner quantities of one triangle.
+struct TriangleCorners {
+    /// cot θ_k.
+    cot: [f64; 3],
+    /// u·v of the two edges leaving corner k.
+    dot: [f64; 3],
+    /// 2A_T = |(p1 − p0) × (p2 − p0)|.
+    twice_area: f64,
+    /// (p1 − p0) × (p2 − p0).
+    cross: Vector3<f64>,
 }
 
 /// Corner cotangents, corner angles (radians) and the normal of the triangle (see
@@ -133,10 +150,10 @@ fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], f64, 
 /// π of a flat triangle (one transcendental call fewer per triangle).
 #[inline]
 fn corner_geometry(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], Vector3<f64>)> {
-    let (cot, dot, twice_area, cross) = corner_cotangents(p)?;
-    let a0 = twice_area.atan2(dot[0]);
-    let a1 = twice_area.atan2(dot[1]);
-    Some((cot, [a0, a1, PI - a0 - a1], cross))
+    let c = corner_cotangents(p)?;
+    let a0 = c.twice_area.atan2(c.dot[0]);
+    let a1 = c.twice_area.atan2(c.dot[1]);
+    Some((c.cot, [a0, a1, PI - a0 - a1], c.cross))
 }
 
 #[inline]
@@ -215,7 +232,7 @@ fn compute_laplacian_h(
     ws.laplacian_h.fill(0.0);
     for triangle in triangles {
         let (idx, p) = corners(triangle, positions);
-        let Some((cot, _, _, _)) = corner_cotangents(&p) else {
+        let Some(TriangleCorners { cot, .. }) = corner_cotangents(&p) else {
             continue;
         };
         for k in 0..3 {
