@@ -180,11 +180,19 @@ fn dispatch(cli: Cli) -> Result<()> {
                 quiet,
             };
             let summary = run_scene(&scene, &opts).with_context(|| {
-                format!(
-                    "run of {} failed; what was written so far is in {}",
-                    case.display(),
-                    out_dir.join("results.h5").display()
-                )
+                let results = out_dir.join("results.h5");
+                if results.is_file() {
+                    format!(
+                        "run of {} failed; what was written so far is in {}",
+                        case.display(),
+                        results.display()
+                    )
+                } else {
+                    format!(
+                        "run of {} failed before any output was written",
+                        case.display()
+                    )
+                }
             })?;
             let mlups = summary.fluid_nodes as f64 * summary.steps as f64
                 / summary.compute_seconds.max(1e-12)
