@@ -1,0 +1,120 @@
+//! Immersed-boundary kernel benchmark on the paper's channel (SPEC.md §1, §4): 50 × 15 × 300
+//! nodes (W × H × L, periodic along z), 38 capsules of 642 markers (24 396 markers), spheres of
+//! radius 4 on a simple grid with centres z ∈ [5, 95], Fibonacci-sphere markers. Times weights,
+//! spreading and interpolation separately on 1 and 2 threads (median of repeats) and prints ns
+//! per marker per operation and the total per step.
+//!
+//! Run: `cargo run --release -p fluid-proc --example ibm_bench`
+
+use fluid_proc::ibm::{IbmGrid, IbmWeights, interpolate, spread};
+use std::time::Instant;
+
+const CAPSULES: usize = 38;
+const MARKERS_PER_CAPSULE: usize = 642;
+const RADIUS: f64 = 4.0;
+const REPEATS: usize = 101;
+
+fn markers() -> Vec<[f64; 3]> {
+    // Grid of centres: 5 across x (W = 50), 1 in y (centre 7), 8 rows in z over [5, 95].
+    let xs = [5.0, 14.5, 24.0, 33.5, 43.0];
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut out = Vec::with_capacity(CAPSULES * MARKERS_PER_CAPSULE);
+    for c in 0..CAPSULES {
+        let cx = xs[c % xs.len()];
+        let cz = 5.0 + 90.0 * (c / xs.len()) as f64 / 7.0;
+        let centre = [cx, 7.0, cz];
+        let n = MARKERS_PER_CAPSULE;
+        for i in 0..n {
+            let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - y * y).sqrt();
+            let t = golden * i as f64;
+            out.push([
+                centre[0] + RADIUS * r * t.cos(),
+                centre[1] + RADIUS * y,
+                centre[2] + RADIUS * r * t.sin(),
+            ]);
+        }
+    }
+    out
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let grid = IbmGrid {
+        nx: 50,
+        ny: 15,
+        nz: 300,
+        periodic: [false, false, true],
+    };
+    let pos = markers();
+    let m = pos.len();
+    let n = grid.nodes();
+    let forces: Vec<[f64; 3]> = (0..m)
+        .map(|i| {
+            let s = (i as f64 * 0.37).sin();
+            [1e-4 * s, -2e-4 * s, 3e-5]
+        })
+        .collect();
+    let u: Vec<Vec<f64>> = (0..3)
+        .map(|c| {
+            (0..n)
+                .map(|i| 1e-3 * ((i + c) as f64 * 0.01).sin())
+                .collect()
+        })
+        .collect();
+    let mut fx = vec![0.0; n];
+    let mut fy = vec![0.0; n];
+    let mut fz = vec![0.0; n];
+    let mut out = vec![[0.0; 3]; m];
+    println!(
+        "IBM kernel: {}×{}×{} nodes, {m} markers",
+        grid.nx, grid.ny, grid.nz
+    );
+    println!("threads  weights[ns/marker]  spread[ns/marker]  interp[ns/marker]  step[ms]");
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        let mut w = IbmWeights::new(m);
+        let (mut tw, mut ts, mut ti, mut tt) = (vec![], vec![], vec![], vec![]);
+        pool.install(|| {
+            for rep in 0..REPEATS + 3 {
+                fx.fill(0.0);
+                fy.fill(0.0);
+                fz.fill(0.0);
+                let t0 = Instant::now();
+                w.compute(&grid, &pos);
+                let t1 = Instant::now();
+                spread(&grid, &w, &forces, &mut fx, &mut fy, &mut fz);
+                let t2 = Instant::now();
+                interpolate(&grid, &w, &u[0], &u[1], &u[2], &mut out);
+                let t3 = Instant::now();
+                if rep >= 3 {
+                    tw.push((t1 - t0).as_secs_f64());
+                    ts.push((t2 - t1).as_secs_f64());
+                    ti.push((t3 - t2).as_secs_f64());
+                    tt.push((t3 - t0).as_secs_f64());
+                }
+            }
+        });
+        let per = |v: &mut Vec<f64>| median(v) * 1e9 / m as f64;
+        println!(
+            "{threads:7}  {:18.1}  {:17.1}  {:17.1}  {:8.3}",
+            per(&mut tw),
+            per(&mut ts),
+            per(&mut ti),
+            median(&mut tt) * 1e3
+        );
+    }
+    let total_f: f64 = fx.iter().sum();
+    let want: f64 = forces.iter().map(|f| f[0]).sum();
+    println!(
+        "check: Σf_x = {total_f:.6e}, ΣF_x = {want:.6e}, U[0] = {:?}",
+        out[0]
+    );
+    Ok(())
+}
