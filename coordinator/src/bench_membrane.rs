@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use fluid_proc::bench::median_spread;
 use membrane_proc::{CapsuleError, CapsuleSet};
-use protocol::scene::{Scene, parse_scene};
+use protocol::scene::paper_scene;
 use serde::Serialize;
 
 /// One thread count.
@@ -45,17 +45,6 @@ pub struct MembraneBench {
     pub rows: Vec<MembraneBenchRow>,
 }
 
-fn paper_scene() -> Result<Scene, protocol::scene::SceneError> {
-    parse_scene(
-        "[geometry]\nlength = 300\nwidth = 50\nheight = 15\n[geometry.constriction]\nstart = 100\nlength = 50\nwidth_ratio = 2.25\n\
-         [fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 2.22e-6]\n[capsules]\ncount = 38\nradius = 4.0\ncapillary_number = 0.01\n\
-         [capsules.placement]\nregion_z = [0.0, 100.0]\nseed = 1\n[run]\nsteps = 1\n",
-        "paper scene (bench)",
-        "paper",
-        &[],
-    )
-}
-
 /// Errors of the membrane benchmark.
 #[derive(Debug, thiserror::Error)]
 pub enum MembraneBenchError {
@@ -72,7 +61,7 @@ pub fn bench_membrane(
     repeats: usize,
     all_threads: usize,
 ) -> Result<MembraneBench, MembraneBenchError> {
-    let scene = paper_scene()?;
+    let scene = paper_scene(38, 2.25, 0.01, 1, 1)?;
     let counts: Vec<usize> = if all_threads > 1 {
         vec![1, all_threads]
     } else {

@@ -9,8 +9,7 @@ use membrane_proc::volume::add_volume_forces;
 use nalgebra::Vector3;
 
 fn main() {
-    let text = "[geometry]\nlength = 300\nwidth = 50\nheight = 15\n[fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 2.22e-6]\n[capsules]\ncount = 38\nradius = 4.0\ncapillary_number = 0.01\n[capsules.placement]\nregion_z = [0.0, 100.0]\nseed = 1\n[run]\nsteps = 1\n";
-    let scene = protocol::scene::parse_scene(text, "bench", "bench", &[]).expect("scene");
+    let scene = protocol::scene::paper_scene(38, 2.25, 0.01, 1, 1).expect("scene");
     let mut set = CapsuleSet::from_scene(&scene, 1).expect("set");
     set.stretch([0.93, 1.0, 1.1], 0.025, 7);
     let npc = set.nodes_per_capsule;

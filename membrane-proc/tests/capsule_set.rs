@@ -6,35 +6,9 @@ use membrane_proc::bending::{BendingWorkspace, add_bending_forces};
 use membrane_proc::strain::{NeoHookean, add_strain_forces};
 use membrane_proc::volume::add_volume_forces;
 use nalgebra::Vector3;
-use protocol::scene::parse_scene;
 
 fn paper_scene(count: usize) -> protocol::scene::Scene {
-    let text = format!(
-        r#"
-[geometry]
-length = 300
-width = 50
-height = 15
-[geometry.constriction]
-start = 100
-length = 50
-width_ratio = 2.25
-[fluid]
-tau = 1.0
-body_force = [0.0, 0.0, 2.22e-6]
-[capsules]
-count = {count}
-radius = 4.0
-capillary_number = 0.01
-volume_modulus = 1.0
-[capsules.placement]
-region_z = [0.0, 100.0]
-seed = 1
-[run]
-steps = 10
-"#
-    );
-    parse_scene(&text, "paper (test)", "paper", &[]).unwrap()
+    protocol::scene::paper_scene(count, 2.25, 0.01, 1, 10).unwrap()
 }
 
 /// ×0.93 along x, ×1.1 along z and a 2.5 % seeded wobble: every force term non-zero.

@@ -6,7 +6,6 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use membrane_proc::CapsuleSet;
-use protocol::scene::parse_scene;
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -23,32 +22,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn paper_scene(count: usize) -> protocol::scene::Scene {
-    let text = format!(
-        r#"
-[geometry]
-length = 300
-width = 50
-height = 15
-[geometry.constriction]
-start = 100
-length = 50
-width_ratio = 2.25
-[fluid]
-tau = 1.0
-body_force = [0.0, 0.0, 2.22e-6]
-[capsules]
-count = {count}
-radius = 4.0
-capillary_number = 0.01
-volume_modulus = 1.0
-[capsules.placement]
-region_z = [0.0, 100.0]
-seed = 1
-[run]
-steps = 10
-"#
-    );
-    parse_scene(&text, "paper (test)", "paper", &[]).unwrap()
+    protocol::scene::paper_scene(count, 2.25, 0.01, 1, 10).unwrap()
 }
 
 /// ×0.93 along x, ×1.1 along z and a 2.5 % seeded wobble: every force term non-zero.
