@@ -15,7 +15,7 @@ use super::OutputError;
 /// uniform grids, one per snapshot, with `<Time Value="step"/>` in lattice time steps. Each grid is
 /// a `3DCoRectMesh` with Dimensions "nz ny nx" and `ORIGIN_DXDYDZ` geometry (origin 0 0 0,
 /// spacing 1 1 1 lattice spacing; all triples slowest-to-fastest, z y x). Node-centred attributes:
-/// "velocity" (Vector, `h5_name:/fields/step_XXXXXXXXXX/velocity`, Dimensions "nz ny nx 3",
+/// "velocity" (Vector, `h5_name:/fields/step_NNNNNNNNNN/velocity`, Dimensions "nz ny nx 3",
 /// lattice spacings per time step) and "density" (Scalar, Dimensions "nz ny nx", lattice density
 /// units).
 ///
