@@ -446,14 +446,9 @@ unsafe fn spread_markers(
     }
 }
 
-fn check_spread_args(
-    grid: &IbmGrid,
-    w: &IbmWeights,
-    forces: &[[f64; 3]],
-    fx: &[f64],
-    fy: &[f64],
-    fz: &[f64],
-) {
+/// Checks the arguments of spreading and interpolation: weights of this grid, three node
+/// arrays of nx·ny·nz entries (`what`: "force" or "velocity"), one marker value per marker.
+fn check_args(grid: &IbmGrid, w: &IbmWeights, what: &str, nodes: [usize; 3], markers: usize) {
     assert_eq!(
         w.grid,
         Some(*grid),
@@ -461,10 +456,10 @@ fn check_spread_args(
     );
     let n = grid.nodes();
     assert!(
-        fx.len() == n && fy.len() == n && fz.len() == n,
-        "force arrays must have nx·ny·nz = {n} entries"
+        nodes.iter().all(|&len| len == n),
+        "{what} arrays must have nx·ny·nz = {n} entries"
     );
-    assert!(forces.len() >= w.len, "one force per marker");
+    assert!(markers >= w.len, "one {what} value per marker");
 }
 
 /// Spreads marker forces F (lattice force units) to the force densities f (per node, added to
@@ -485,7 +480,13 @@ pub fn spread(
     fy: &mut [f64],
     fz: &mut [f64],
 ) {
-    check_spread_args(grid, w, forces, fx, fy, fz);
+    check_args(
+        grid,
+        w,
+        "force",
+        [fx.len(), fy.len(), fz.len()],
+        forces.len(),
+    );
     let slabs = w.slabs();
     let p = ForcePtrs {
         fx: fx.as_mut_ptr(),
@@ -517,7 +518,13 @@ pub fn spread_serial(
     fy: &mut [f64],
     fz: &mut [f64],
 ) {
-    check_spread_args(grid, w, forces, fx, fy, fz);
+    check_args(
+        grid,
+        w,
+        "force",
+        [fx.len(), fy.len(), fz.len()],
+        forces.len(),
+    );
     let p = ForcePtrs {
         fx: fx.as_mut_ptr(),
         fy: fy.as_mut_ptr(),
@@ -589,27 +596,6 @@ fn interpolate_one(st: &Stencil, ux: &[f64], uy: &[f64], uz: &[f64]) -> [f64; 3]
     u
 }
 
-fn check_interp_args(
-    grid: &IbmGrid,
-    w: &IbmWeights,
-    ux: &[f64],
-    uy: &[f64],
-    uz: &[f64],
-    out: &[[f64; 3]],
-) {
-    assert_eq!(
-        w.grid,
-        Some(*grid),
-        "weights were computed for another grid"
-    );
-    let n = grid.nodes();
-    assert!(
-        ux.len() == n && uy.len() == n && uz.len() == n,
-        "velocity arrays must have nx·ny·nz = {n} entries"
-    );
-    assert!(out.len() >= w.len, "one output per marker");
-}
-
 /// Interpolates the velocity U(X) = Σ_nodes δ(x − X) u(x) (Δx/Δt) at each marker from the node
 /// arrays ux, uy, uz into `out[m]` (overwritten; entries beyond the marker count untouched).
 /// Exact for a constant field away from walls; a linear field has the first-moment error
@@ -626,7 +612,13 @@ pub fn interpolate(
     uz: &[f64],
     out: &mut [[f64; 3]],
 ) {
-    check_interp_args(grid, w, ux, uy, uz, out);
+    check_args(
+        grid,
+        w,
+        "velocity",
+        [ux.len(), uy.len(), uz.len()],
+        out.len(),
+    );
     let dst = OutPtr(out.as_mut_ptr());
     w.stencils[..w.len]
         .par_iter()
@@ -649,7 +641,13 @@ pub fn interpolate_serial(
     uz: &[f64],
     out: &mut [[f64; 3]],
 ) {
-    check_interp_args(grid, w, ux, uy, uz, out);
+    check_args(
+        grid,
+        w,
+        "velocity",
+        [ux.len(), uy.len(), uz.len()],
+        out.len(),
+    );
     for (st, &m) in w.stencils[..w.len].iter().zip(&w.order[..w.len]) {
         out[m as usize] = interpolate_one(st, ux, uy, uz);
     }

@@ -75,6 +75,16 @@ pub struct Reference {
 }
 
 impl Reference {
+    /// Panics (naming `caller`) unless `positions` and `forces` cover the mesh's nodes: a
+    /// programming error, never an input error.
+    pub(crate) fn assert_fits(&self, caller: &str, positions: usize, forces: usize) {
+        assert!(
+            positions >= self.node_count && forces >= self.node_count,
+            "{caller}: {positions} positions and {forces} forces for a mesh of {} nodes",
+            self.node_count
+        );
+    }
+
     /// Builds the reference state of `mesh` taken as stress-free.
     ///
     /// Errors if a triangle names a node out of range, if a node position is not finite, or if a

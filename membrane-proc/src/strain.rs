@@ -170,13 +170,7 @@ pub fn add_strain_forces<L: StrainLaw + ?Sized>(
     positions: &[Vector3<f64>],
     forces: &mut [Vector3<f64>],
 ) -> f64 {
-    assert!(
-        positions.len() >= reference.node_count && forces.len() >= reference.node_count,
-        "add_strain_forces: {} positions and {} forces for a mesh of {} nodes",
-        positions.len(),
-        forces.len(),
-        reference.node_count
-    );
+    reference.assert_fits("add_strain_forces", positions.len(), forces.len());
     let mut energy = 0.0;
     for (t, (&[a, b, c], (dm_inv, &a0))) in reference
         .triangles

@@ -50,13 +50,7 @@ pub fn add_volume_forces(
     positions: &[Vector3<f64>],
     forces: &mut [Vector3<f64>],
 ) -> f64 {
-    assert!(
-        positions.len() >= reference.node_count && forces.len() >= reference.node_count,
-        "add_volume_forces: {} positions and {} forces for a mesh of {} nodes",
-        positions.len(),
-        forces.len(),
-        reference.node_count
-    );
+    reference.assert_fits("add_volume_forces", positions.len(), forces.len());
     let v0 = reference.volume;
     let dv = volume(&reference.triangles, positions) - v0;
     // −dE_v/dV, with the 1/6 of ∂V/∂x folded in.
