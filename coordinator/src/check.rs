@@ -24,8 +24,16 @@ pub fn describe_scene(file: &str, scene: &Scene) -> String {
     ));
     match &scene.capsules {
         Some(c) => out.push_str(&format!(
-            "  capsules              {} × r = {} ({:?}, mesh level {}), placement seed {}\n",
-            c.count, c.radius, c.model, c.mesh_level, c.placement.seed
+            "  capsules              {} × r = {} ({:?}, mesh level {}), placement {}\n",
+            c.count,
+            c.radius,
+            c.model,
+            c.mesh_level,
+            match (&c.placement.centres, c.placement.seed) {
+                (Some(_), _) => "at the given centres".to_owned(),
+                (None, Some(seed)) => format!("random, seed {seed}"),
+                (None, None) => "random".to_owned(),
+            }
         )),
         None => out.push_str("  capsules              none (pure fluid: no membrane process)\n"),
     }

@@ -188,10 +188,16 @@ pub fn place_capsules_with(
     options: &PlacementOptions,
 ) -> Result<Vec<Vector3<f64>>, PlacementError> {
     let caps = scene.capsules.as_ref().ok_or(PlacementError::NoCapsules)?;
+    if let Some(centres) = &caps.placement.centres {
+        return Ok(centres
+            .iter()
+            .map(|c| Vector3::new(c[0], c[1], c[2]))
+            .collect());
+    }
     let walls = Walls::from_scene(scene)?;
     let g = &scene.geometry;
     let (r, gap, count) = (caps.radius, caps.placement.min_gap, caps.count);
-    let [z_min, z_max] = caps.placement.region_z;
+    let [z_min, z_max] = caps.placement.region_z.unwrap_or([0.0, g.length as f64]);
     let clearance = r + gap;
     let size = walls.size();
     let periodic = walls.periodic();
@@ -232,7 +238,7 @@ pub fn place_capsules_with(
         }
     };
     let min_centre_distance2 = (2.0 * r + gap) * (2.0 * r + gap);
-    let mut rng = Rng::new(caps.placement.seed);
+    let mut rng = Rng::new(caps.placement.seed.unwrap_or(0));
     let mut centres: Vec<Vector3<f64>> = Vec::with_capacity(count);
     let mut best = 0usize;
     let mut attempts = 0u64;

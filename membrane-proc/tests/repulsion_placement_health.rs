@@ -580,7 +580,7 @@ fn centre_distance(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 fn assert_gaps(scene: &Scene, centres: &[Vector3<f64>]) {
     let caps = scene.capsules.as_ref().unwrap();
     let (r, g) = (caps.radius, caps.placement.min_gap);
-    let [z0, z1] = caps.placement.region_z;
+    let [z0, z1] = caps.placement.region_z.unwrap();
     let geo = &scene.geometry;
     let (w, h) = (geo.width as f64, geo.height as f64);
     for (i, c) in centres.iter().enumerate() {
@@ -745,7 +745,7 @@ fn paper_inlet_capacity() {
     for seed in 0..8 {
         let mut s = scene.clone();
         if let Some(c) = s.capsules.as_mut() {
-            c.placement.seed = seed;
+            c.placement.seed = Some(seed);
         }
         match place_capsules_with(&s, &options) {
             Err(PlacementError::Overcrowded { placed, .. }) => counts.push(placed),

@@ -52,6 +52,22 @@ pub struct Geometry {
     /// The constriction: two solid blocks leaving an opening of width D centred in x.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub constriction: Option<Constriction>,
+    /// Velocities of the walls bounding y (for simple shear); absent: all walls at rest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moving_walls: Option<MovingWalls>,
+}
+
+/// Tangential velocities of the two walls bounding the y axis (half a node outside the outermost
+/// fluid nodes, at y = −½ and y = H − ½), imposed by bounce-back with the wall-velocity
+/// correction fᵢ = f_ī* + 2 wᵢ ρ₀ (eᵢ·u_w)/c_s². Opposite velocities ±U along z give simple shear
+/// with γ̇ = 2U/H. The y components must be 0 (the walls do not move through the fluid).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MovingWalls {
+    /// u_w of the wall at y = −½, [u_x, 0, u_z] in lattice units.
+    pub y_min: [f64; 3],
+    /// u_w of the wall at y = H − ½, [u_x, 0, u_z] in lattice units.
+    pub y_max: [f64; 3],
 }
 
 fn default_periodic() -> Vec<Axis> {
@@ -186,17 +202,24 @@ fn default_repulsion_range() -> f64 {
     1.0
 }
 
-/// Random, seeded, non-overlapping placement of the capsule centres in a slab of the channel.
+/// Where the capsules start: random, seeded, non-overlapping centres in a slab of the channel
+/// (`region_z`), or the centres given one by one (`centres`). Give exactly one of the two.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Placement {
-    /// [z_min, z_max]: the slab (along z) in which capsules are placed, in lattice units.
-    pub region_z: [f64; 2],
+    /// [z_min, z_max]: the slab (along z) in which capsules are placed at random, lattice units.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region_z: Option<[f64; 2]>,
+    /// Explicit centres [x, y, z] in lattice node coordinates (node i at coordinate i), one per
+    /// capsule; the random placement is then not used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centres: Option<Vec<[f64; 3]>>,
     /// Minimum surface-to-surface gap between capsules, and between capsules and walls.
     #[serde(default = "default_min_gap")]
     pub min_gap: f64,
-    /// Seed of the random arrangement.
-    pub seed: u64,
+    /// Seed of the random arrangement (required with `region_z`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
 
 fn default_min_gap() -> f64 {
@@ -219,6 +242,10 @@ pub struct RunControl {
     /// Steps between field snapshots (velocity, density); 0 = no periodic snapshots.
     #[serde(default)]
     pub field_interval: u64,
+    /// Steps between capsule mesh snapshots (node positions of every capsule, for ParaView);
+    /// 0 = only the first and the last step.
+    #[serde(default)]
+    pub mesh_interval: u64,
     /// Write a field snapshot at the last step.
     #[serde(default = "default_true")]
     pub final_fields: bool,

@@ -100,6 +100,36 @@ pub fn validate(scene: &Scene) -> Result<(), FieldProblem> {
         opening_width(scene)?;
     }
 
+    if let Some(m) = &g.moving_walls {
+        if g.periodic.contains(&Axis::Y) {
+            return Err(problem(
+                "geometry.moving_walls",
+                "given with a periodic y axis",
+                "moving walls bound the y axis: remove \"y\" from geometry.periodic",
+            ));
+        }
+        for (field, u) in [
+            ("geometry.moving_walls.y_min", m.y_min),
+            ("geometry.moving_walls.y_max", m.y_max),
+        ] {
+            if u.iter().any(|c| !c.is_finite()) || u[1] != 0.0 {
+                return Err(problem(
+                    field,
+                    format!("{u:?}"),
+                    "must be [u_x, 0, u_z] with finite numbers: a wall moves along itself only",
+                ));
+            }
+            let speed = (u[0] * u[0] + u[2] * u[2]).sqrt();
+            if speed > 0.1 {
+                return Err(problem(
+                    field,
+                    format!("{u:?} (|u| = {speed})"),
+                    "|u_w| must stay ≤ 0.1 (Mach number ≪ 1 in lattice units; 0.01–0.05 is accurate)",
+                ));
+            }
+        }
+    }
+
     let r = &scene.run;
     if r.steps == 0 {
         return Err(problem("run.steps", r.steps, "must be at least 1"));
@@ -181,22 +211,77 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
     positive("capsules.repulsion_range", c.repulsion_range)?;
     let p = &c.placement;
     non_negative("capsules.placement.min_gap", p.min_gap)?;
-    let [z0, z1] = p.region_z;
-    if !(z0.is_finite()
-        && z1.is_finite()
-        && z0 >= 0.0
-        && z1 <= g.length as f64
-        && z1 - z0 >= 2.0 * c.radius)
-    {
-        return Err(problem(
-            "capsules.placement.region_z",
-            format!("[{z0}, {z1}]"),
-            &format!(
-                "must be [z_min, z_max] with 0 ≤ z_min, z_max ≤ geometry.length = {}, and at least one diameter (2r = {}) long",
-                g.length,
-                2.0 * c.radius
-            ),
-        ));
+    match (&p.region_z, &p.centres) {
+        (Some([z0, z1]), None) => {
+            let (z0, z1) = (*z0, *z1);
+            if !(z0.is_finite()
+                && z1.is_finite()
+                && z0 >= 0.0
+                && z1 <= g.length as f64
+                && z1 - z0 >= 2.0 * c.radius)
+            {
+                return Err(problem(
+                    "capsules.placement.region_z",
+                    format!("[{z0}, {z1}]"),
+                    &format!(
+                        "must be [z_min, z_max] with 0 ≤ z_min, z_max ≤ geometry.length = {}, and at least one diameter (2r = {}) long",
+                        g.length,
+                        2.0 * c.radius
+                    ),
+                ));
+            }
+            if p.seed.is_none() {
+                return Err(problem(
+                    "capsules.placement.seed",
+                    "missing",
+                    "the random placement in region_z needs a seed (any integer, e.g. seed = 1)",
+                ));
+            }
+        }
+        (None, Some(centres)) => {
+            if centres.len() != c.count {
+                return Err(problem(
+                    "capsules.placement.centres",
+                    format!("{} centres", centres.len()),
+                    &format!(
+                        "must give one centre per capsule (capsules.count = {})",
+                        c.count
+                    ),
+                ));
+            }
+            let size = [g.width as f64, g.height as f64, g.length as f64];
+            for (k, centre) in centres.iter().enumerate() {
+                let inside = (0..3).all(|a| {
+                    centre[a].is_finite() && centre[a] >= -0.5 && centre[a] <= size[a] - 0.5
+                });
+                if !inside {
+                    return Err(problem(
+                        &format!("capsules.placement.centres[{k}]"),
+                        format!("{centre:?}"),
+                        &format!(
+                            "must lie in the channel: −½ ≤ x ≤ {}, −½ ≤ y ≤ {}, −½ ≤ z ≤ {} (node coordinates)",
+                            size[0] - 0.5,
+                            size[1] - 0.5,
+                            size[2] - 0.5
+                        ),
+                    ));
+                }
+            }
+        }
+        (Some(_), Some(_)) => {
+            return Err(problem(
+                "capsules.placement.centres",
+                "given together with region_z",
+                "give either region_z (random placement) or centres (explicit), not both",
+            ));
+        }
+        (None, None) => {
+            return Err(problem(
+                "capsules.placement.region_z",
+                "missing",
+                "give region_z = [z_min, z_max] (random, seeded placement) or centres = [[x, y, z], …]",
+            ));
+        }
     }
     Ok(())
 }
