@@ -1,12 +1,24 @@
 //! Immersed-boundary kernel benchmark on the paper's channel (SPEC.md §1, §4): 50 × 15 × 300
 //! nodes (W × H × L, periodic along z), 38 capsules of 642 markers (24 396 markers), spheres of
-//! radius 4 on a simple grid with centres z ∈ [5, 95], Fibonacci-sphere markers. Times weights,
-//! spreading and interpolation separately on 1 and 2 threads (median of repeats) and prints ns
-//! per marker per operation and the total per step.
+//! radius 4 on a simple grid with centres z ∈ [5, 95], Fibonacci-sphere markers. Times, on 1
+//! and 2 threads (median of repeats), per marker and step: the weights ([`IbmWeights::compute`]:
+//! sort and kernel weights), spreading of the marker forces, interpolation of the velocity,
+//! [`clear_spread`] (zeroing the stencil nodes again) beside `fill(0.0)` of the three full
+//! force-density arrays (225 000 nodes each), and the step total weights + spread + interp.
 //!
 //! Run: `cargo run --release -p fluid-proc --example ibm_bench`
+//!
+//! Measured on the 2-core AMD EPYC development machine (shared, so medians of 101 steps), in
+//! ns per marker (weights / spread / interp / clear_spread / fill(0.0)) and ms per step:
+//!
+//! | version                         | threads | weights | spread | interp | clear | fill | step     |
+//! |---------------------------------|---------|---------|--------|--------|-------|------|----------|
+//! | before (z-slabs, 4 colours)     | 1       | FIXME   |        |        |       |      |          |
+//! | before                          | 2       | FIXME   |        |        |       |      |          |
+//! | after (this version)            | 1       | FIXME   |        |        |       |      |          |
+//! | after                           | 2       | FIXME   |        |        |       |      |          |
 
-use fluid_proc::ibm::{IbmGrid, IbmWeights, interpolate, spread};
+use fluid_proc::ibm::{IbmGrid, IbmWeights, clear_spread, interpolate, spread};
 use std::time::Instant;
 
 const CAPSULES: usize = 38;
@@ -70,22 +82,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut fy = vec![0.0; n];
     let mut fz = vec![0.0; n];
     let mut out = vec![[0.0; 3]; m];
+    let mut total_f = 0.0;
+    let mut cleared = true;
     println!(
         "IBM kernel: {}×{}×{} nodes, {m} markers",
         grid.nx, grid.ny, grid.nz
     );
-    println!("threads  weights[ns/marker]  spread[ns/marker]  interp[ns/marker]  step[ms]");
+    println!(
+        "threads  weights  spread  interp  clear_spread  fill(0.0)  [ns/marker]   step[ms] (weights+spread+interp)"
+    );
     for threads in [1, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()?;
+        pool.broadcast(|_| ());
         let mut w = IbmWeights::new(m);
-        let (mut tw, mut ts, mut ti, mut tt) = (vec![], vec![], vec![], vec![]);
+        let mut t: [Vec<f64>; 6] = Default::default();
         pool.install(|| {
             for rep in 0..REPEATS + 3 {
-                fx.fill(0.0);
-                fy.fill(0.0);
-                fz.fill(0.0);
                 let t0 = Instant::now();
                 w.compute(&grid, &pos);
                 let t1 = Instant::now();
@@ -93,27 +107,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let t2 = Instant::now();
                 interpolate(&grid, &w, &u[0], &u[1], &u[2], &mut out);
                 let t3 = Instant::now();
+                total_f = fx.iter().sum();
+                let t4 = Instant::now();
+                clear_spread(&grid, &w, &mut fx, &mut fy, &mut fz);
+                let t5 = Instant::now();
+                cleared &= [&fx, &fy, &fz].iter().all(|f| f.iter().all(|&v| v == 0.0));
+                let t6 = Instant::now();
+                fx.fill(0.0);
+                fy.fill(0.0);
+                fz.fill(0.0);
+                let t7 = Instant::now();
                 if rep >= 3 {
-                    tw.push((t1 - t0).as_secs_f64());
-                    ts.push((t2 - t1).as_secs_f64());
-                    ti.push((t3 - t2).as_secs_f64());
-                    tt.push((t3 - t0).as_secs_f64());
+                    let times = [t1 - t0, t2 - t1, t3 - t2, t5 - t4, t7 - t6, t3 - t0];
+                    for (v, d) in t.iter_mut().zip(times) {
+                        v.push(d.as_secs_f64());
+                    }
                 }
             }
         });
+        let [tw, ts, ti, tc, tf, tt] = &mut t;
         let per = |v: &mut Vec<f64>| median(v) * 1e9 / m as f64;
         println!(
-            "{threads:7}  {:18.1}  {:17.1}  {:17.1}  {:8.3}",
-            per(&mut tw),
-            per(&mut ts),
-            per(&mut ti),
-            median(&mut tt) * 1e3
+            "{threads:7}  {:7.1}  {:6.1}  {:6.1}  {:12.1}  {:9.1}                {:8.3}",
+            per(tw),
+            per(ts),
+            per(ti),
+            per(tc),
+            per(tf),
+            median(tt) * 1e3
         );
     }
-    let total_f: f64 = fx.iter().sum();
     let want: f64 = forces.iter().map(|f| f[0]).sum();
     println!(
-        "check: Σf_x = {total_f:.6e}, ΣF_x = {want:.6e}, U[0] = {:?}",
+        "check: Σf_x = {total_f:.6e}, ΣF_x = {want:.6e}, U[0] = {:?}, all zero after clear_spread: {cleared}",
         out[0]
     );
     Ok(())

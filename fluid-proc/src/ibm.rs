@@ -19,6 +19,8 @@
 //!
 //! φ = ¼ (1 − sin a), ¼ (1 + cos a), ¼ (1 + sin a), ¼ (1 − cos a).
 //!
+//! sin a and cos a come from one polynomial evaluation (no libm), four markers at a time.
+//!
 //! # Moments (what the kernel satisfies)
 //!
 //! * Partition of unity: Σ φ = 1 exactly (the sines and cosines cancel in pairs), so a constant
@@ -36,30 +38,74 @@
 //! force is conserved only for markers whose stencils lie inside the lattice; interpolation near
 //! a wall then treats the missing nodes as zero velocity. Dropping is the same for both
 //! operations, so spreading and interpolation stay exact adjoints
-//! (Σ_nodes f·u = Σ_markers F·U) everywhere.
+//! (Σ_nodes f·u = Σ_markers F·U) everywhere. On an axis of n ≥ 4 nodes a stencil that sticks
+//! out is stored shifted back inside, with weight 0 on the nodes it then covers beyond the
+//! original stencil: every such marker still uses the 4-wide x-contiguous path below. A marker
+//! with a non-finite coordinate, or with all four stencil nodes of a non-periodic axis outside
+//! the lattice, has an empty stencil: it neither receives velocity (U = 0) nor spreads force.
+//!
+//! # Data layout and order
+//!
+//! [`IbmWeights::compute`] sorts the markers (stable counting sort) by the (z, y) row of their
+//! stencil base node, so consecutive markers touch the same 16 rows of 4 x-consecutive nodes
+//! (the rows of one (z, y) bucket, 3 × 16 × nx f64, sit in L1). For each marker it stores, in
+//! that order, the 3 × 4 weights φ, the base node (x₀, y₀, z₀) (wrapped on periodic axes) and
+//! the marker's index: 112 bytes. Spreading and interpolation stream through this array; on a
+//! lattice of ≥ 4 nodes per axis a marker whose x stencil does not wrap is processed as 16 rows
+//! of one unaligned 4-wide f64 vector each (the row offsets wrap along y and z), other markers
+//! node by node.
 //!
 //! # Parallel spreading
 //!
-//! Markers are sorted (stable counting sort) into z-slabs by the z index of their stencil base
-//! (wrapped, or clamped to the lattice on a non-periodic z); every slab is ≥ 1 plane thick and,
-//! with a periodic z, the number of slabs is a multiple of 4. A marker of slab s touches only the
-//! planes [start_s, end_s + 3] (mod nz), so slabs s and s + 4 never touch the same plane: the
-//! slabs are given 4 colours (s mod 4) and all slabs of one colour are spread in parallel, one
-//! colour after the other. (Thin slabs with 4 colours balance the load far better than 4-plane
-//! slabs with 2 colours when the markers fill only part of the channel.) Each node's sum is thus
-//! formed in a fixed order (by colour, markers by original index within a slab) that does not
-//! depend on the number of threads: [`spread`] and [`spread_serial`] agree bit for bit for any
-//! thread count. Interpolation is parallel over
-//! markers and each marker's sum has a fixed order, so it is bit-identical too.
+//! The sorted markers are cut, at z-plane boundaries, into *chunks* of ≥ 3 base planes each and
+//! about equal marker counts (a periodic z gets an even number of chunks). A marker with base
+//! plane z₀ touches the planes z₀ … z₀ + 3, so chunks c and c + 2 never touch the same plane:
+//! the even chunks are spread in parallel, then the odd ones. The cut depends only on the marker
+//! positions and the grid, not on the thread count, so every node's sum is formed in the same
+//! order (even chunk first, markers in sorted order) whatever the number of threads: [`spread`]
+//! and [`spread_serial`] agree bit for bit. The same chunks are the parallel tasks of the
+//! weights and of interpolation, where each marker's sum has a fixed order: bit-identical too.
+//! No atomics.
+//!
+//! # Clearing
+//!
+//! With ≥ 4 nodes per axis, `compute` also records, for each (z, y) bucket, a bit mask of the x
+//! nodes its markers' stencils cover. [`clear_spread`] dilates these masks over the 4 × 4
+//! (z, y) rows of the stencils and zeroes exactly the stencil nodes (the nodes [`spread`] adds
+//! to), far fewer than the nx·ny·nz nodes a `fill(0.0)` writes.
+//!
+//! # Arithmetic
+//!
+//! On x86-64 with AVX2 and FMA (detected at run time) the kernels use 4-wide vectors and fused
+//! multiply–adds; elsewhere, or after [`IbmWeights::set_simd`]`(false)`, the same code runs with
+//! separate multiplies and adds. Both give the same results for any thread count; the two
+//! differ from each other by round-off only.
+//!
+//! # Performance
+//!
+//! Paper channel (50 × 15 × 300 nodes, 24 396 markers), 2 threads: see the figures in
+//! `examples/ibm_bench.rs`.
 
 // Fixed 4-point stencils read clearest (and unroll) as indexed loops.
 #![allow(clippy::needless_range_loop)]
 
 use rayon::prelude::*;
+use std::ops::Range;
 
-/// Number of slab colours: a marker of a slab of thickness ≥ 1 touches that slab and the next
-/// 3 planes, so slabs s and s + 4 never share a plane.
-const COLOURS: usize = 4;
+/// A chunk of the spreading partition has at least this many base planes: a marker touches its
+/// base plane and the next 3, so chunks c and c + 2 (same colour) never share a plane.
+const MIN_CHUNK_PLANES: usize = 3;
+
+/// The partition aims at about this many markers per chunk (more chunks balance 2 threads
+/// better; each chunk is one rayon task).
+const MARKERS_PER_CHUNK: usize = 512;
+
+/// At most this many chunks.
+const MAX_CHUNKS: usize = 64;
+
+/// Spreading adds up to this many consecutive markers with the same base node row by row
+/// before storing the row.
+const GROUP: usize = 8;
 
 /// The lattice seen by the immersed-boundary kernel: nx = W, ny = H, nz = L nodes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,77 +125,113 @@ impl IbmGrid {
     pub fn nodes(&self) -> usize {
         self.nx * self.ny * self.nz
     }
+}
 
-    fn dims(&self) -> [usize; 3] {
-        [self.nx, self.ny, self.nz]
-    }
+/// Grid numbers the kernels use.
+#[derive(Clone, Copy, Debug)]
+struct Geo {
+    /// Nodes per axis (x, y, z).
+    n: [usize; 3],
+    periodic: [bool; 3],
+    /// nx·ny: flat-index stride of one z plane.
+    plane: usize,
+    /// Every axis has ≥ 4 nodes: bases are inside the lattice (wrapped or shifted), rows wrap
+    /// with one subtraction, and the fast path, the chunk partition and the masks apply.
+    regular: bool,
+    /// 64-bit words of one x mask (⌈nx/64⌉).
+    words: usize,
+    /// Per axis the range [lo, hi] of ⌊X⌋ for which the stencil needs no wrapping, shifting or
+    /// dropping (base = ⌊X⌋ − 1 as it is); empty (lo > hi) on a non-periodic axis of < 4 nodes.
+    plain: [[f64; 2]; 3],
+}
 
-    fn strides(&self) -> [usize; 3] {
-        [1, self.nx, self.nx * self.ny]
-    }
-
-    /// Number of slabs S for coloured spreading: plane z belongs to slab ⌊z·S/nz⌋, so slab s
-    /// is [⌈s·nz/S⌉, ⌈(s+1)·nz/S⌉), at least one plane thick. A periodic z gets a multiple of
-    /// [`COLOURS`] slabs so the colours cycle consistently around the ring. One slab means
-    /// serial spreading.
-    fn slab_count(&self) -> usize {
-        let nz = self.nz;
-        if self.periodic[2] {
-            let s = COLOURS * (nz / COLOURS);
-            if s >= COLOURS { s } else { 1 }
-        } else {
-            nz.max(1)
+impl Geo {
+    fn new(g: &IbmGrid) -> Geo {
+        let n = [g.nx, g.ny, g.nz];
+        Geo {
+            n,
+            periodic: g.periodic,
+            plane: g.nx * g.ny,
+            regular: n.iter().all(|&k| k >= 4),
+            words: g.nx.div_ceil(64),
+            plain: std::array::from_fn(|k| {
+                let last = if g.periodic[k] {
+                    n[k] as f64 - 1.0
+                } else {
+                    n[k] as f64 - 4.0
+                };
+                [1.0, last + 1.0]
+            }),
         }
     }
+
+    /// Number of (z, y) buckets nz·ny.
+    fn buckets(&self) -> usize {
+        self.n[1] * self.n[2]
+    }
 }
 
-/// Per-axis part of a marker's 4×4×4 stencil.
-#[derive(Clone, Copy, Debug, Default)]
-struct AxisStencil {
-    /// Flat offsets (node index × axis stride) of the four stencil nodes, wrapped on periodic
-    /// axes; a dropped node (outside a wall) is clamped to the nearest valid node and given
-    /// weight 0, so loops always run over 4 × 4 × 4 nodes.
-    off: [usize; 4],
-    /// Kernel weights φ of the four nodes (dimensionless); dropped nodes have 0.
-    w: [f64; 4],
-    /// Whether the four offsets are consecutive nodes (off[j] = off[0] + j·stride).
-    contiguous: bool,
-}
-
-/// One marker's stencil: three axes.
+/// One marker's stencil, stored in sorted order.
 #[derive(Clone, Copy, Debug, Default)]
 struct Stencil {
-    ax: [AxisStencil; 3],
+    /// Kernel weights φ (dimensionless) of the four nodes base … base + 3 along x, y, z;
+    /// dropped nodes (outside a wall) have 0.
+    w: [[f64; 4]; 3],
+    /// Base node (x₀, y₀, z₀): wrapped into [0, n) on periodic axes, shifted into [0, n − 4]
+    /// on non-periodic axes of ≥ 4 nodes, unwrapped (possibly negative) on shorter ones.
+    base: [i32; 3],
+    /// Index of the marker in the caller's arrays.
+    marker: u32,
 }
 
-/// Kernel weights of all markers for one step: for each marker the base node (x₀, y₀, z₀) of
-/// its 4×4×4 stencil (stored as wrapped flat offsets) and the 3×4 weights φ, plus the slab
-/// ordering used by [`spread`]. Allocated once for a capacity and reused every step.
+/// Kernel weights of all markers for one step: for each marker, in sorted order, the base node
+/// (x₀, y₀, z₀) of its 4×4×4 stencil and the 3×4 weights φ, plus the spreading partition and
+/// the clearing masks. Allocated once for a capacity and reused every step.
 #[derive(Clone, Debug)]
 pub struct IbmWeights {
     grid: Option<IbmGrid>,
     len: usize,
-    /// Stencils in sorted order: `stencils[k]` belongs to marker `order[k]`.
-    stencils: Vec<Stencil>,
-    /// Sort bucket of each marker: slab (by z of the stencil base) · ny + y of the base.
-    slab_of: Vec<u32>,
-    /// Marker indices sorted by slab (stable).
+    /// Markers with a non-empty stencil: sorted positions 0..valid (the rest are empty).
+    valid: usize,
+    /// Whether the AVX2 + FMA kernels are used.
+    simd: bool,
+    /// Sort keys of each marker (input order): bucket z₀·ny + y₀ of its base (nz·ny if
+    /// empty) and x₀.
+    keys: Vec<[u32; 2]>,
+    /// Marker indices sorted by x₀ (first radix pass).
+    scratch: Vec<u32>,
+    /// Marker indices in sorted order: by bucket, then x₀, then index.
     order: Vec<u32>,
-    /// Start of each bucket in `order`; length ≥ buckets + 1.
-    slab_start: Vec<usize>,
+    /// Stencils in sorted order: `stencils[k]` belongs to marker `order[k]` (k < valid).
+    stencils: Vec<Stencil>,
+    /// Start of each bucket in sorted order (nz·ny + 2 entries: the last bucket is "empty").
+    bucket_start: Vec<u32>,
+    /// Counting-sort table of the x₀ pass (nx + 1 entries).
+    x_start: Vec<u32>,
+    /// Chunk boundaries as z planes (chunk c has base planes chunk_plane[c] .. [c + 1]).
+    chunk_plane: Vec<u32>,
+    /// Per (z, y) bucket the x nodes covered by its markers' stencils, ⌈nx/64⌉ words each.
+    masks: Vec<u64>,
 }
 
 impl IbmWeights {
     /// Weights storage for up to `capacity` markers (grows, allocating, only if a later
-    /// [`compute`](Self::compute) gets more markers).
+    /// [`compute`](Self::compute) gets more markers). Uses the AVX2 + FMA kernels where the CPU
+    /// has them.
     pub fn new(capacity: usize) -> Self {
         Self {
             grid: None,
             len: 0,
-            stencils: Vec::with_capacity(capacity),
-            slab_of: Vec::with_capacity(capacity),
+            valid: 0,
+            simd: simd_supported(),
+            keys: Vec::with_capacity(capacity),
+            scratch: Vec::with_capacity(capacity),
             order: Vec::with_capacity(capacity),
-            slab_start: Vec::new(),
+            stencils: Vec::with_capacity(capacity),
+            bucket_start: Vec::new(),
+            x_start: Vec::new(),
+            chunk_plane: Vec::with_capacity(MAX_CHUNKS + 1),
+            masks: Vec::new(),
         }
     }
 
@@ -168,112 +250,372 @@ impl IbmWeights {
         self.grid
     }
 
+    /// Selects the AVX2 + FMA kernels (`true`, the default where the CPU has them; ignored
+    /// where it does not) or the portable ones (`false`: separate multiplies and adds). Takes
+    /// effect at the next [`compute`](Self::compute), [`spread`], [`interpolate`]; results of
+    /// the two differ by round-off.
+    pub fn set_simd(&mut self, enabled: bool) {
+        self.simd = enabled && simd_supported();
+    }
+
+    /// Whether the AVX2 + FMA kernels are in use.
+    pub fn simd(&self) -> bool {
+        self.simd
+    }
+
+    /// Number of chunks of the spreading partition of the last [`compute`](Self::compute)
+    /// (1: spreading is serial; 0: no marker has a stencil).
+    pub fn chunks(&self) -> usize {
+        self.chunk_plane.len().saturating_sub(1)
+    }
+
     /// Base node (x₀, y₀, z₀) = (⌊X⌋ − 1, …) of marker `m`'s stencil, unwrapped (may be
     /// negative or ≥ n), and its 3×4 weights φ (dropped nodes as 0), recomputed from
-    /// `positions[m]` exactly as [`compute`](Self::compute) does (the stored stencils are in
-    /// slab order); `None` if `m` is out of range or nothing was computed yet.
+    /// `positions[m]` with the scalar formula (the stored stencils are sorted, wrapped and,
+    /// near walls, shifted); `None` if `m` is out of range or nothing was computed yet.
     pub fn stencil(&self, m: usize, positions: &[[f64; 3]]) -> Option<([i64; 3], [[f64; 4]; 3])> {
         if m >= self.len || m >= positions.len() {
             return None;
         }
         let g = self.grid?;
-        let (dims, strides) = (g.dims(), g.strides());
+        let dims = [g.nx, g.ny, g.nz];
         let mut wts = [[0.0; 4]; 3];
-        for k in 0..3 {
-            wts[k] = axis_stencil(positions[m][k], dims[k], strides[k], g.periodic[k])
-                .0
-                .w;
-        }
         let mut base = [0i64; 3];
-        for (k, b) in base.iter_mut().enumerate() {
+        for k in 0..3 {
             let p = positions[m][k];
-            *b = if p.is_finite() {
-                p.floor() as i64 - 1
-            } else {
-                0
-            };
+            if !p.is_finite() || dims[k] == 0 {
+                continue;
+            }
+            let (s, c) = sin_cos_quarter(p - floor_i64(p) as f64);
+            wts[k] = [
+                0.25 * (1.0 - s),
+                0.25 * (1.0 + c),
+                0.25 * (1.0 + s),
+                0.25 * (1.0 - c),
+            ];
+            base[k] = floor_i64(p).saturating_sub(1);
+            if !g.periodic[k] {
+                for j in 0..4 {
+                    let i = base[k].saturating_add(j as i64);
+                    if !(0..dims[k] as i64).contains(&i) {
+                        wts[k][j] = 0.0;
+                    }
+                }
+            }
         }
         Some((base, wts))
     }
 
     /// Computes the stencils and weights for markers at `positions` (lattice units, node i at
-    /// coordinate i): sorts the markers (stable counting sort) by (z-slab, y) of their stencil
-    /// base, then computes the stencils in that order, in parallel, so that [`spread`] and
-    /// [`interpolate`] stream through them. Periodic axes wrap the position; on non-periodic axes nodes outside the
-    /// lattice are dropped. A non-finite coordinate gives an empty stencil (the marker neither
-    /// receives velocity nor spreads force). Allocates nothing once the capacity and slab
-    /// table are large enough (the slab table is sized on the first call for a grid).
+    /// coordinate i): sorts the markers (stable counting sort) by the (z, y) row of their
+    /// stencil base, cuts them into the spreading chunks and computes the stencils (and, on
+    /// lattices of ≥ 4 nodes per axis, the clearing masks) chunk by chunk in parallel, so that
+    /// [`spread`], [`interpolate`] and [`clear_spread`] stream through them. Periodic axes wrap
+    /// the position; on non-periodic axes nodes outside the lattice are dropped. A non-finite
+    /// coordinate gives an empty stencil. Allocates nothing once the capacity and the bucket
+    /// tables are large enough (the tables are sized on the first call for a grid).
     pub fn compute(&mut self, grid: &IbmGrid, positions: &[[f64; 3]]) {
         let n = positions.len();
+        assert!(n < u32::MAX as usize, "too many markers");
+        let g = Geo::new(grid);
         self.len = n;
         self.grid = Some(*grid);
-        self.stencils.resize(n, Stencil::default());
-        self.slab_of.resize(n, 0);
+        self.keys.resize(n, [0; 2]);
         self.order.resize(n, 0);
-        let slabs = grid.slab_count();
-        // Buckets (slab, y of the stencil base): sorting by y within a slab keeps the
-        // markers of one slab in memory order of their stencils (better cache reuse).
-        let ny = grid.ny.max(1);
-        let buckets = slabs * ny;
-        if self.slab_start.len() < buckets + 1 {
-            self.slab_start.resize(buckets + 1, 0);
+        self.scratch.resize(n, 0);
+        self.stencils.resize(n, Stencil::default());
+        let buckets = g.buckets();
+        if self.bucket_start.len() < buckets + 2 {
+            self.bucket_start.resize(buckets + 2, 0);
         }
-        let dims = grid.dims();
-        let strides = grid.strides();
-        let nz = grid.nz.max(1);
-        self.slab_of
-            .par_iter_mut()
-            .zip(positions.par_iter())
-            .with_min_len(1024)
-            .for_each(|(slab, p)| {
-                let y0 = axis_base(p[1], dims[1], grid.periodic[1]);
-                let z0 = axis_base(p[2], dims[2], grid.periodic[2]);
-                // slab of the (wrapped or clamped) base plane, s = ⌊z₀·S/nz⌋, then y₀.
-                let s = (z0.min(nz - 1) * slabs) / nz;
-                *slab = (s * ny + y0.min(ny - 1)) as u32;
-            });
-        // Stable counting sort by slab.
-        let starts = &mut self.slab_start[..buckets + 1];
-        starts.fill(0);
-        for &s in &self.slab_of {
-            starts[s as usize + 1] += 1;
+        if self.x_start.len() < g.n[0] + 1 {
+            self.x_start.resize(g.n[0] + 1, 0);
         }
-        for s in 0..buckets {
-            starts[s + 1] += starts[s];
+        if g.regular && self.masks.len() < buckets * g.words {
+            self.masks.resize(buckets * g.words, 0);
         }
-        // Scatter with starts[s] as the running cursor of slab s, then shift back.
-        for (m, &s) in self.slab_of.iter().enumerate() {
-            let c = &mut starts[s as usize];
-            self.order[*c] = m as u32;
+        // Sort keys (bucket, x₀), in parallel over fixed blocks of markers.
+        let simd = self.simd;
+        self.keys
+            .par_chunks_mut(4096)
+            .zip(positions.par_chunks(4096))
+            .for_each(|(keys, pos)| sort_keys(simd, pos, keys, &g));
+        // LSD radix sort, both passes stable counting sorts: by x₀ into `scratch`, then by
+        // bucket into `order`. The order is (bucket, x₀, marker index): unique, so it does not
+        // depend on how it is computed.
+        let nx = g.n[0];
+        let xs = &mut self.x_start[..nx + 1];
+        xs.fill(0);
+        for k in &self.keys {
+            xs[k[1] as usize + 1] += 1;
+        }
+        for x in 0..nx {
+            xs[x + 1] += xs[x];
+        }
+        for (m, k) in self.keys.iter().enumerate() {
+            let c = &mut xs[k[1] as usize];
+            self.scratch[*c as usize] = m as u32;
             *c += 1;
         }
-        // Now starts[s] = end of slab s; shift right to restore the starts.
-        for s in (1..=buckets).rev() {
-            starts[s] = starts[s - 1];
+        // bucket_start[b] ends as the start of bucket b.
+        let starts = &mut self.bucket_start[..buckets + 2];
+        starts.fill(0);
+        for k in &self.keys {
+            starts[k[0] as usize + 1] += 1;
+        }
+        for b in 0..=buckets {
+            starts[b + 1] += starts[b];
+        }
+        for &m in &self.scratch {
+            let c = &mut starts[self.keys[m as usize][0] as usize];
+            self.order[*c as usize] = m;
+            *c += 1;
+        }
+        // starts[b] is now the end of bucket b: shift right to restore the starts.
+        for b in (1..=buckets + 1).rev() {
+            starts[b] = starts[b - 1];
         }
         starts[0] = 0;
-        // Stencils in sorted order, so spreading and interpolation stream through them.
-        let order = &self.order;
-        self.stencils
-            .par_iter_mut()
-            .zip(order.par_iter())
-            .with_min_len(256)
-            .for_each(|(st, &m)| {
-                let p = positions[m as usize];
-                for k in 0..3 {
-                    st.ax[k] = axis_stencil(p[k], dims[k], strides[k], grid.periodic[k]).0;
-                }
+        self.valid = starts[buckets] as usize;
+        self.partition(&g);
+        // Stencils (and masks) chunk by chunk.
+        let ctx = WeightsCtx {
+            g,
+            positions,
+            order: &self.order,
+            bucket_start: &self.bucket_start,
+            chunk_plane: &self.chunk_plane,
+            stencils: SyncPtr(self.stencils.as_mut_ptr()),
+            masks: SyncPtr(if g.regular {
+                self.masks.as_mut_ptr()
+            } else {
+                std::ptr::null_mut()
+            }),
+            simd: self.simd,
+        };
+        let chunks = self.chunk_plane.len().saturating_sub(1);
+        if chunks > 1 && rayon::current_num_threads() > 1 {
+            (0..chunks).into_par_iter().for_each(|c| {
+                // SAFETY: chunks cover disjoint sorted ranges and disjoint planes (bucket
+                // rows) of the masks; all indices are in range (see `WeightsCtx::chunk`).
+                unsafe { ctx.chunk(c) }
             });
+        } else {
+            for c in 0..chunks {
+                // SAFETY: as above, single thread.
+                unsafe { ctx.chunk(c) }
+            }
+        }
     }
 
-    fn slabs(&self) -> usize {
-        self.grid.map(|g| g.slab_count()).unwrap_or(1)
+    /// Cuts the valid sorted markers into chunks of whole base planes (see the module docs):
+    /// greedy over the planes, a chunk closes once it has ≥ `MIN_CHUNK_PLANES` planes and
+    /// ≥ its share of markers; a short remainder joins the last chunk; a periodic z gets an
+    /// even number of chunks. Depends only on the per-plane marker counts and the grid.
+    fn partition(&mut self, g: &Geo) {
+        let (ny, nz) = (g.n[1], g.n[2]);
+        let cuts = &mut self.chunk_plane;
+        cuts.clear();
+        if self.valid == 0 {
+            return;
+        }
+        cuts.push(0);
+        if !g.regular || nz < 2 * MIN_CHUNK_PLANES {
+            cuts.push(nz as u32);
+            return;
+        }
+        let target_chunks = self.valid.div_ceil(MARKERS_PER_CHUNK).clamp(2, MAX_CHUNKS);
+        let share = self.valid.div_ceil(target_chunks);
+        let at = |z: usize| self.bucket_start[z * ny] as usize;
+        let mut start = 0usize;
+        for z in 1..nz {
+            if cuts.len() == MAX_CHUNKS {
+                break;
+            }
+            if z - start >= MIN_CHUNK_PLANES && at(z) - at(start) >= share {
+                cuts.push(z as u32);
+                start = z;
+            }
+        }
+        // The remainder start..nz is the last chunk; too thin, it joins the previous one.
+        if nz - start < MIN_CHUNK_PLANES && cuts.len() > 1 {
+            cuts.pop();
+        }
+        cuts.push(nz as u32);
+        if g.periodic[2] && (cuts.len() - 1) % 2 == 1 && cuts.len() > 2 {
+            // Odd count on a ring: merge the last two chunks.
+            let last = cuts.len() - 2;
+            cuts.remove(last);
+        }
     }
 
-    /// Sorted-position range of slab `s` (markers sorted by stencil-base y, then by index).
-    fn slab_range(&self, s: usize) -> std::ops::Range<usize> {
-        let ny = self.grid.map(|g| g.ny.max(1)).unwrap_or(1);
-        self.slab_start[s * ny]..self.slab_start[(s + 1) * ny]
+    /// Sorted range of chunk `c`'s markers.
+    fn chunk_range(&self, c: usize) -> Range<usize> {
+        let ny = self.grid.map_or(1, |g| g.ny);
+        let at = |z: u32| self.bucket_start[z as usize * ny] as usize;
+        let (z0, z1) = (self.chunk_plane[c], self.chunk_plane[c + 1]);
+        at(z0)..at(z1).min(self.valid)
+    }
+}
+
+/// Whether this CPU runs the AVX2 + FMA kernels.
+fn simd_supported() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// ⌊p⌋ as an integer (saturating for huge |p|) without a libm `floor` call (x86-64 baseline
+/// has no rounding instruction): truncate, then step down for negative non-integers.
+#[inline]
+fn floor_i64(p: f64) -> i64 {
+    let t = p as i64;
+    if (t as f64) > p {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// Where a stencil of raw base `raw` = ⌊X⌋ − 1 lies on an axis of `n` nodes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Place {
+    /// All four nodes outside a non-periodic axis: the marker has an empty stencil.
+    Outside,
+    /// Stored base node `base` = raw − `shift`: `shift` < 0 for a stencil moved up from below
+    /// the lower wall, > 0 for one moved down from beyond the upper wall.
+    At { base: i64, shift: i64 },
+}
+
+/// Places a stencil of raw base `raw` on an axis of `n` nodes: periodic → wrapped into [0, n);
+/// non-periodic with n ≥ 4 → shifted into [0, n − 4] (the weights move with `shift`);
+/// non-periodic with n < 4 → unchanged (nodes outside are dropped at use).
+#[inline]
+fn place(raw: i64, n: usize, periodic: bool) -> Place {
+    let ni = n as i64;
+    if periodic {
+        let base = if (0..ni).contains(&raw) {
+            raw
+        } else {
+            raw.rem_euclid(ni)
+        };
+        return Place::At { base, shift: 0 };
+    }
+    if raw <= -4 || raw >= ni {
+        return Place::Outside;
+    }
+    if ni < 4 {
+        return Place::At {
+            base: raw,
+            shift: 0,
+        };
+    }
+    let base = raw.clamp(0, ni - 4);
+    Place::At {
+        base,
+        shift: raw - base,
+    }
+}
+
+/// Sort keys of a marker: bucket z₀·ny + y₀ of its base row and x₀ (clamped into the lattice),
+/// or `None` for an empty stencil.
+#[inline]
+fn bucket_of(p: &[f64; 3], g: &Geo) -> Option<[u32; 2]> {
+    let mut base = [0i64; 3];
+    for k in 0..3 {
+        if !p[k].is_finite() || g.n[k] == 0 {
+            return None;
+        }
+        match place(floor_i64(p[k]).saturating_sub(1), g.n[k], g.periodic[k]) {
+            Place::Outside => return None,
+            Place::At { base: b, .. } => base[k] = b.clamp(0, g.n[k] as i64 - 1),
+        }
+    }
+    Some([
+        (base[2] as usize * g.n[1] + base[1] as usize) as u32,
+        base[0] as u32,
+    ])
+}
+
+/// Sort keys ([`bucket_of`], nz·ny for an empty stencil) of the markers at `pos` into `keys`.
+fn sort_keys(simd: bool, pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` is only set when the CPU has AVX2 and FMA.
+        unsafe { sort_keys_avx2(pos, keys, g) };
+        return;
+    }
+    let _ = simd;
+    sort_keys_with::<Portable>(pos, keys, g);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sort_keys_avx2(pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
+    sort_keys_with::<Avx2>(pos, keys, g);
+}
+
+/// [`sort_keys`]: four markers at a time where all their stencils are plain (no wrapping,
+/// shifting or dropping, see [`Geo::plain`]), else marker by marker with [`bucket_of`].
+#[inline(always)]
+fn sort_keys_with<S: Simd>(pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
+    let empty = [g.buckets() as u32, 0];
+    let ny = g.n[1] as f64;
+    for (p4, k4) in pos.chunks(4).zip(keys.chunks_mut(4)) {
+        if p4.len() == 4 {
+            let mut fl = [S::splat(0.0); 3];
+            let mut plain = true;
+            for a in 0..3 {
+                fl[a] = S::floor(S::from_array([p4[0][a], p4[1][a], p4[2][a], p4[3][a]]));
+                plain &= S::all_in(fl[a], g.plain[a][0], g.plain[a][1]);
+            }
+            if plain {
+                // Exact small integers: bucket (⌊z⌋ − 1)·ny + ⌊y⌋ − 1, x₀ = ⌊x⌋ − 1.
+                let one = S::splat(1.0);
+                let x0 = S::to_array(S::sub(fl[0], one));
+                let b = S::to_array(S::mul_add(
+                    S::sub(fl[2], one),
+                    S::splat(ny),
+                    S::sub(fl[1], one),
+                ));
+                for l in 0..4 {
+                    k4[l] = [b[l] as u32, x0[l] as u32];
+                }
+                continue;
+            }
+        }
+        for (k, p) in k4.iter_mut().zip(p4) {
+            *k = bucket_of(p, g).unwrap_or(empty);
+        }
+    }
+}
+
+/// Re-indexes the four weights of a stencil of raw base `base + shift` to the stored base `base`
+/// (weight j of the stored stencil is weight j − shift of the raw one, 0 where that is not a
+/// stencil node), or drops the nodes outside [0, n) of a short non-periodic axis.
+#[inline]
+fn fit_weights(w: &mut [f64; 4], base: i64, shift: i64, n: usize, periodic: bool) {
+    if shift != 0 {
+        let old = *w;
+        for j in 0..4 {
+            let src = j as i64 - shift;
+            w[j] = if (0..4).contains(&src) {
+                old[src as usize]
+            } else {
+                0.0
+            };
+        }
+    } else if !periodic && n < 4 {
+        for j in 0..4 {
+            if !(0..n as i64).contains(&(base + j as i64)) {
+                w[j] = 0.0;
+            }
+        }
     }
 }
 
@@ -282,168 +624,558 @@ impl IbmWeights {
 /// (truncation < 5·10⁻¹⁷), then sin a = (sin b + cos b)/√2, cos a = (cos b − sin b)/√2.
 #[inline]
 fn sin_cos_quarter(frac: f64) -> (f64, f64) {
-    let b = std::f64::consts::FRAC_PI_2 * (frac - 0.5);
-    let b2 = b * b;
-    // 1/k! for the series.
-    const S: [f64; 8] = [
-        1.0,
-        -1.0 / 6.0,
-        1.0 / 120.0,
-        -1.0 / 5040.0,
-        1.0 / 362_880.0,
-        -1.0 / 39_916_800.0,
-        1.0 / 6_227_020_800.0,
-        -1.0 / 1_307_674_368_000.0,
-    ];
-    const C: [f64; 9] = [
-        1.0,
-        -0.5,
-        1.0 / 24.0,
-        -1.0 / 720.0,
-        1.0 / 40_320.0,
-        -1.0 / 3_628_800.0,
-        1.0 / 479_001_600.0,
-        -1.0 / 87_178_291_200.0,
-        1.0 / 20_922_789_888_000.0,
-    ];
-    let mut ps = S[7];
-    for k in (0..7).rev() {
-        ps = ps * b2 + S[k];
-    }
-    let mut pc = C[8];
-    for k in (0..8).rev() {
-        pc = pc * b2 + C[k];
-    }
-    let sb = b * ps;
-    let h = std::f64::consts::FRAC_1_SQRT_2;
-    ((sb + pc) * h, (pc - sb) * h)
+    let (s, c) = sin_cos_quarter4::<Portable>([frac; 4]);
+    (s[0], c[0])
 }
 
-/// ⌊p⌋ as an integer (saturating for huge |p|) without a libm `floor` call (x86-64 baseline
-/// has no rounding instruction): truncate, then step down for negative non-integers.
-#[inline]
-fn floor_i64(p: f64) -> i64 {
-    let t = p as i64;
-    if (t as f64) > p { t - 1 } else { t }
+/// 1/k! coefficients of the sine series (odd powers, b¹ … b¹⁵).
+const SIN_TAYLOR: [f64; 8] = [
+    1.0,
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+    1.0 / 6_227_020_800.0,
+    -1.0 / 1_307_674_368_000.0,
+];
+
+/// 1/k! coefficients of the cosine series (even powers, b⁰ … b¹⁶).
+const COS_TAYLOR: [f64; 9] = [
+    1.0,
+    -0.5,
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40_320.0,
+    -1.0 / 3_628_800.0,
+    1.0 / 479_001_600.0,
+    -1.0 / 87_178_291_200.0,
+    1.0 / 20_922_789_888_000.0,
+];
+
+/// Four f64 lanes and the operations the kernels use: [`Portable`] (plain arrays, separate
+/// multiply and add) or [`Avx2`] (one 256-bit register, fused multiply–add).
+trait Simd: Copy {
+    /// Four f64 lanes.
+    type V: Copy;
+    fn splat(v: f64) -> Self::V;
+    fn from_array(a: [f64; 4]) -> Self::V;
+    fn to_array(v: Self::V) -> [f64; 4];
+    /// Four unaligned f64 at `p`.
+    ///
+    /// # Safety
+    /// `p .. p + 4` must be readable.
+    unsafe fn load(p: *const f64) -> Self::V;
+    /// Stores four f64 at `p` (unaligned).
+    ///
+    /// # Safety
+    /// `p .. p + 4` must be writable and not accessed by another thread.
+    unsafe fn store(p: *mut f64, v: Self::V);
+    fn add(a: Self::V, b: Self::V) -> Self::V;
+    fn sub(a: Self::V, b: Self::V) -> Self::V;
+    fn mul(a: Self::V, b: Self::V) -> Self::V;
+    /// a·b + c.
+    fn mul_add(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// ⌊a⌋ lane-wise (exact for finite lanes).
+    fn floor(a: Self::V) -> Self::V;
+    /// Sum of the four lanes (in a fixed order).
+    fn hsum(a: Self::V) -> f64;
+    /// Whether every lane lies in [lo, hi] (false for NaN).
+    fn all_in(a: Self::V, lo: f64, hi: f64) -> bool;
+    /// 4×4 transpose: lane l of output j is lane j of input l.
+    fn transpose(r: [Self::V; 4]) -> [Self::V; 4];
 }
 
-/// Stencil base node ⌊p⌋ − 1 along an axis of `n` nodes, wrapped (periodic) or clamped to
-/// [0, n) (used for sorting); 0 for a non-finite coordinate. Same as [`axis_stencil`]'s.
-fn axis_base(p: f64, n: usize, periodic: bool) -> usize {
-    if !p.is_finite() || n == 0 {
-        return 0;
-    }
-    let ni = n as i64;
-    let base = floor_i64(p) - 1;
-    if periodic {
-        base.rem_euclid(ni) as usize
-    } else {
-        base.clamp(0, ni - 1) as usize
-    }
-}
-
-/// One axis of a stencil for coordinate `p` on an axis of `n` nodes: returns the stencil and
-/// the base node index wrapped (periodic) or clamped to [0, n) (used for slab sorting).
-fn axis_stencil(p: f64, n: usize, stride: usize, periodic: bool) -> (AxisStencil, usize) {
-    let mut ax = AxisStencil::default();
-    if !p.is_finite() || n == 0 {
-        // All weights 0 and all offsets 0: contributes nothing.
-        return (ax, 0);
-    }
-    let fl = floor_i64(p) as f64;
-    let frac = p - fl;
-    let (s, c) = sin_cos_quarter(frac);
-    ax.w = [
-        0.25 * (1.0 - s),
-        0.25 * (1.0 + c),
-        0.25 * (1.0 + s),
-        0.25 * (1.0 - c),
-    ];
-    let ni = n as i64;
-    // Saturating float→int cast; far-away markers simply get an all-zero stencil.
-    let base = fl as i64 - 1;
-    if periodic {
-        let b = base.rem_euclid(ni);
-        for j in 0..4 {
-            ax.off[j] = ((b + j as i64) % ni) as usize * stride;
-        }
-        ax.contiguous = b + 3 < ni;
-        (ax, b as usize)
-    } else {
-        for j in 0..4 {
-            let i = base.saturating_add(j as i64);
-            if !(0..ni).contains(&i) {
-                ax.w[j] = 0.0;
-            }
-            ax.off[j] = i.clamp(0, ni - 1) as usize * stride;
-        }
-        ax.contiguous = base >= 0 && base + 3 < ni;
-        (ax, base.clamp(0, ni - 1) as usize)
-    }
-}
-
-/// Raw pointers to the three force-density arrays, shared between the tasks of one colour.
+/// Plain-array lanes: separate multiplies and adds, no libm.
 #[derive(Clone, Copy)]
-struct ForcePtrs {
-    fx: *mut f64,
-    fy: *mut f64,
-    fz: *mut f64,
+struct Portable;
+
+impl Simd for Portable {
+    type V = [f64; 4];
+    #[inline(always)]
+    fn splat(v: f64) -> Self::V {
+        [v; 4]
+    }
+    #[inline(always)]
+    fn from_array(a: [f64; 4]) -> Self::V {
+        a
+    }
+    #[inline(always)]
+    fn to_array(v: Self::V) -> [f64; 4] {
+        v
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> Self::V {
+        // SAFETY: caller's contract.
+        unsafe { p.cast::<[f64; 4]>().read_unaligned() }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, v: Self::V) {
+        // SAFETY: caller's contract.
+        unsafe { p.cast::<[f64; 4]>().write_unaligned(v) }
+    }
+    #[inline(always)]
+    fn add(a: Self::V, b: Self::V) -> Self::V {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]
+    }
+    #[inline(always)]
+    fn sub(a: Self::V, b: Self::V) -> Self::V {
+        [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3]]
+    }
+    #[inline(always)]
+    fn mul(a: Self::V, b: Self::V) -> Self::V {
+        [a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]]
+    }
+    #[inline(always)]
+    fn mul_add(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        Self::add(Self::mul(a, b), c)
+    }
+    #[inline(always)]
+    fn floor(a: Self::V) -> Self::V {
+        a.map(|x| {
+            if x.abs() < 4.0e15 {
+                floor_i64(x) as f64
+            } else {
+                x // |x| ≥ 2⁵² is an integer already
+            }
+        })
+    }
+    #[inline(always)]
+    fn hsum(a: Self::V) -> f64 {
+        (a[0] + a[1]) + (a[2] + a[3])
+    }
+    #[inline(always)]
+    fn all_in(a: Self::V, lo: f64, hi: f64) -> bool {
+        a.iter().all(|&x| x >= lo && x <= hi)
+    }
+    #[inline(always)]
+    fn transpose(r: [Self::V; 4]) -> [Self::V; 4] {
+        std::array::from_fn(|j| std::array::from_fn(|l| r[l][j]))
+    }
 }
 
-// SAFETY: the pointers are only dereferenced by `spread_markers`, and concurrent calls (one per
-// slab of one colour) touch disjoint z planes (see the module docs), so no element is accessed
-// from two threads at once.
-unsafe impl Send for ForcePtrs {}
-unsafe impl Sync for ForcePtrs {}
+/// AVX2 lanes with fused multiply–add. Used only inside `#[target_feature(enable =
+/// "avx2,fma")]` functions, which are entered only after run-time detection (`simd`).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Avx2;
 
-/// Adds the forces of the markers at sorted positions `range` to the node arrays.
+#[cfg(target_arch = "x86_64")]
+impl Simd for Avx2 {
+    type V = std::arch::x86_64::__m256d;
+    // SAFETY (all methods): AVX2 and FMA are available wherever `Avx2` is used (see above).
+    #[inline(always)]
+    fn splat(v: f64) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_set1_pd(v) }
+    }
+    #[inline(always)]
+    fn from_array(a: [f64; 4]) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_loadu_pd(a.as_ptr()) }
+    }
+    #[inline(always)]
+    fn to_array(v: Self::V) -> [f64; 4] {
+        let mut a = [0.0; 4];
+        unsafe { std::arch::x86_64::_mm256_storeu_pd(a.as_mut_ptr(), v) };
+        a
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_loadu_pd(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, v: Self::V) {
+        unsafe { std::arch::x86_64::_mm256_storeu_pd(p, v) }
+    }
+    #[inline(always)]
+    fn add(a: Self::V, b: Self::V) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_add_pd(a, b) }
+    }
+    #[inline(always)]
+    fn sub(a: Self::V, b: Self::V) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_sub_pd(a, b) }
+    }
+    #[inline(always)]
+    fn mul(a: Self::V, b: Self::V) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_mul_pd(a, b) }
+    }
+    #[inline(always)]
+    fn mul_add(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_fmadd_pd(a, b, c) }
+    }
+    #[inline(always)]
+    fn floor(a: Self::V) -> Self::V {
+        unsafe { std::arch::x86_64::_mm256_floor_pd(a) }
+    }
+    #[inline(always)]
+    fn hsum(a: Self::V) -> f64 {
+        use std::arch::x86_64::*;
+        unsafe {
+            // (l₀ + l₂) + (l₁ + l₃)
+            let s = _mm_add_pd(_mm256_castpd256_pd128(a), _mm256_extractf128_pd::<1>(a));
+            _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)))
+        }
+    }
+    #[inline(always)]
+    fn all_in(a: Self::V, lo: f64, hi: f64) -> bool {
+        use std::arch::x86_64::*;
+        unsafe {
+            let ge = _mm256_cmp_pd::<_CMP_GE_OQ>(a, _mm256_set1_pd(lo));
+            let le = _mm256_cmp_pd::<_CMP_LE_OQ>(a, _mm256_set1_pd(hi));
+            _mm256_movemask_pd(_mm256_and_pd(ge, le)) == 0xf
+        }
+    }
+    #[inline(always)]
+    fn transpose(r: [Self::V; 4]) -> [Self::V; 4] {
+        use std::arch::x86_64::*;
+        unsafe {
+            let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+            let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+            let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+            let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+            [
+                _mm256_permute2f128_pd::<0x20>(t0, t2),
+                _mm256_permute2f128_pd::<0x20>(t1, t3),
+                _mm256_permute2f128_pd::<0x31>(t0, t2),
+                _mm256_permute2f128_pd::<0x31>(t1, t3),
+            ]
+        }
+    }
+}
+
+/// [`sin_cos_quarter`] on four lanes.
+#[inline(always)]
+fn sin_cos_quarter4<S: Simd>(frac: S::V) -> (S::V, S::V) {
+    let b = S::mul(
+        S::splat(std::f64::consts::FRAC_PI_2),
+        S::sub(frac, S::splat(0.5)),
+    );
+    let b2 = S::mul(b, b);
+    let mut ps = S::splat(SIN_TAYLOR[7]);
+    for k in (0..7).rev() {
+        ps = S::mul_add(ps, b2, S::splat(SIN_TAYLOR[k]));
+    }
+    let mut pc = S::splat(COS_TAYLOR[8]);
+    for k in (0..8).rev() {
+        pc = S::mul_add(pc, b2, S::splat(COS_TAYLOR[k]));
+    }
+    let sb = S::mul(b, ps);
+    let h = S::splat(std::f64::consts::FRAC_1_SQRT_2);
+    (S::mul(S::add(sb, pc), h), S::mul(S::sub(pc, sb), h))
+}
+
+/// A raw pointer shared by parallel tasks that touch disjoint elements.
+#[derive(Clone, Copy, Debug)]
+struct SyncPtr<T>(*mut T);
+
+impl<T> SyncPtr<T> {
+    fn get(self) -> *mut T {
+        self.0
+    }
+}
+
+// SAFETY: every use documents why concurrent tasks access disjoint elements.
+unsafe impl<T> Send for SyncPtr<T> {}
+unsafe impl<T> Sync for SyncPtr<T> {}
+
+/// What the weights tasks share.
+struct WeightsCtx<'a> {
+    g: Geo,
+    positions: &'a [[f64; 3]],
+    order: &'a [u32],
+    bucket_start: &'a [u32],
+    chunk_plane: &'a [u32],
+    stencils: SyncPtr<Stencil>,
+    /// Null unless the grid is regular.
+    masks: SyncPtr<u64>,
+    simd: bool,
+}
+
+impl WeightsCtx<'_> {
+    /// Computes the stencils of chunk `c` and the masks of its planes.
+    ///
+    /// # Safety
+    /// No other thread may work on chunk `c`; `stencils` has `order.len()` elements and
+    /// `masks` (if not null) nz·ny·words.
+    unsafe fn chunk(&self, c: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if self.simd {
+            // SAFETY: the CPU has AVX2 and FMA (`simd` is only set when detected).
+            unsafe { weights_chunk_avx2(self, c) };
+            return;
+        }
+        // SAFETY: caller's contract.
+        unsafe { weights_chunk::<Portable>(self, c) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn weights_chunk_avx2(ctx: &WeightsCtx<'_>, c: usize) {
+    // SAFETY: caller's contract.
+    unsafe { weights_chunk::<Avx2>(ctx, c) }
+}
+
+/// Stencils of the markers of chunk `c` (sorted positions), four at a time, and the x masks
+/// of the chunk's (z, y) buckets.
 ///
 /// # Safety
-/// All stencil offsets must be < the length of the three arrays (guaranteed by weights computed
-/// for the grid whose node count the caller checked), and no other thread may access the
-/// touched nodes during the call.
-unsafe fn spread_markers(
-    w: &IbmWeights,
-    range: std::ops::Range<usize>,
-    forces: &[[f64; 3]],
-    p: ForcePtrs,
-) {
-    for (st, &m) in w.stencils[range.clone()].iter().zip(&w.order[range]) {
-        let f = forces[m as usize];
-        let [sx, sy, sz] = &st.ax;
-        let wx = sx.w;
-        for a in 0..4 {
-            let oz = sz.off[a];
-            let wz = sz.w[a];
-            for b in 0..4 {
-                let oyz = oz + sy.off[b];
-                let wyz = wz * sy.w[b];
-                if sx.contiguous {
-                    let i0 = oyz + sx.off[0];
-                    for c in 0..4 {
-                        let d = wyz * wx[c];
-                        // SAFETY: i0 + c < node count (caller contract), exclusive access.
-                        unsafe {
-                            *p.fx.add(i0 + c) += d * f[0];
-                            *p.fy.add(i0 + c) += d * f[1];
-                            *p.fz.add(i0 + c) += d * f[2];
-                        }
-                    }
+/// See [`WeightsCtx::chunk`].
+#[inline(always)]
+unsafe fn weights_chunk<S: Simd>(ctx: &WeightsCtx<'_>, c: usize) {
+    let g = &ctx.g;
+    let ny = g.n[1];
+    let (z0, z1) = (ctx.chunk_plane[c] as usize, ctx.chunk_plane[c + 1] as usize);
+    let valid = ctx.bucket_start[g.buckets()] as usize;
+    let range = ctx.bucket_start[z0 * ny] as usize..(ctx.bucket_start[z1 * ny] as usize).min(valid);
+    if !ctx.masks.get().is_null() {
+        // SAFETY: rows z0·ny .. z1·ny of the masks belong to this chunk only.
+        unsafe {
+            std::ptr::write_bytes(
+                ctx.masks.get().add(z0 * ny * g.words),
+                0,
+                (z1 - z0) * ny * g.words,
+            );
+        }
+    }
+    let mut k = range.start;
+    while k < range.end {
+        let lanes = (range.end - k).min(4);
+        let mut p = [[0.0f64; 4]; 3];
+        let mut m = [0u32; 4];
+        for l in 0..4 {
+            m[l] = ctx.order[k + l.min(lanes - 1)];
+            let pos = ctx.positions[m[l] as usize];
+            for a in 0..3 {
+                p[a][l] = pos[a];
+            }
+        }
+        // Weights of the four lanes per axis, transposed to one vector per lane.
+        let mut t = [[S::splat(0.0); 4]; 3]; // [axis][lane]
+        let mut fl = [[0.0f64; 4]; 3]; // ⌊X⌋ [axis][lane]
+        let mut plain = true;
+        for a in 0..3 {
+            let pa = S::from_array(p[a]);
+            let fa = S::floor(pa);
+            plain &= S::all_in(fa, g.plain[a][0], g.plain[a][1]);
+            fl[a] = S::to_array(fa);
+            let (s, co) = sin_cos_quarter4::<S>(S::sub(pa, fa));
+            let (q, one) = (S::splat(0.25), S::splat(1.0));
+            t[a] = S::transpose([
+                S::mul(q, S::sub(one, s)),
+                S::mul(q, S::add(one, co)),
+                S::mul(q, S::add(one, s)),
+                S::mul(q, S::sub(one, co)),
+            ]);
+        }
+        for l in 0..lanes {
+            let mut st = Stencil {
+                marker: m[l],
+                ..Stencil::default()
+            };
+            for a in 0..3 {
+                // SAFETY: a [f64; 4] has room for 4 lanes.
+                unsafe { S::store(st.w[a].as_mut_ptr(), t[a][l]) };
+                if plain {
+                    st.base[a] = fl[a][l] as i32 - 1;
                 } else {
-                    for c in 0..4 {
-                        let i = oyz + sx.off[c];
-                        let d = wyz * wx[c];
-                        // SAFETY: i < node count (caller contract), exclusive access.
-                        unsafe {
-                            *p.fx.add(i) += d * f[0];
-                            *p.fy.add(i) += d * f[1];
-                            *p.fz.add(i) += d * f[2];
+                    let raw = (fl[a][l] as i64).saturating_sub(1);
+                    let Place::At { base, shift } = place(raw, g.n[a], g.periodic[a]) else {
+                        unreachable!("empty stencils are sorted out of the chunks")
+                    };
+                    fit_weights(&mut st.w[a], base, shift, g.n[a], g.periodic[a]);
+                    st.base[a] = base as i32;
+                }
+            }
+            if !ctx.masks.get().is_null() {
+                // Regular grid: bases in range; the bucket row belongs to this chunk.
+                let row = st.base[2] as usize * ny + st.base[1] as usize;
+                let (nx, x0) = (g.n[0], st.base[0] as usize);
+                let masks = ctx.masks.get();
+                // SAFETY: row < nz·ny, x < nx; row's plane is in z0..z1 (this chunk).
+                unsafe {
+                    if x0 + 3 < nx && x0 % 64 <= 60 {
+                        *masks.add(row * g.words + x0 / 64) |= 0xf << (x0 % 64);
+                    } else {
+                        for j in 0..4 {
+                            let x = if x0 + j >= nx { x0 + j - nx } else { x0 + j };
+                            *masks.add(row * g.words + x / 64) |= 1u64 << (x % 64);
                         }
                     }
                 }
             }
+            // SAFETY: k + l < range.end ≤ order.len() = stencils length; chunk-exclusive.
+            unsafe { ctx.stencils.get().add(k + l).write(st) };
+        }
+        k += lanes;
+    }
+}
+
+/// Node of axis index `i` on an axis of `n` nodes: wrapped if periodic, `None` outside a wall.
+#[inline]
+fn axis_node(i: i64, n: usize, periodic: bool) -> Option<usize> {
+    if periodic {
+        Some(i.rem_euclid(n as i64) as usize)
+    } else if (0..n as i64).contains(&i) {
+        Some(i as usize)
+    } else {
+        None
+    }
+}
+
+/// Calls `f(node, δ)` for every node of a stencil that lies in the lattice, in the order z, y, x
+/// (the general path: wrapping x stencils and lattices with an axis of < 4 nodes).
+#[inline]
+fn for_each_node(st: &Stencil, g: &Geo, mut f: impl FnMut(usize, f64)) {
+    let [nx, ny, nz] = g.n;
+    for a in 0..4 {
+        let Some(z) = axis_node(st.base[2] as i64 + a as i64, nz, g.periodic[2]) else {
+            continue;
+        };
+        for b in 0..4 {
+            let Some(y) = axis_node(st.base[1] as i64 + b as i64, ny, g.periodic[1]) else {
+                continue;
+            };
+            let s = st.w[2][a] * st.w[1][b];
+            for c in 0..4 {
+                let Some(x) = axis_node(st.base[0] as i64 + c as i64, nx, g.periodic[0]) else {
+                    continue;
+                };
+                f((z * ny + y) * nx + x, s * st.w[0][c]);
+            }
         }
     }
+}
+
+/// Whether a stencil takes the fast path: regular grid and an x stencil that does not wrap.
+#[inline(always)]
+fn is_fast(st: &Stencil, g: &Geo) -> bool {
+    g.regular && st.base[0] as usize + 3 < g.n[0]
+}
+
+/// Flat offsets of the 4 z planes and 4 y rows of a fast-path stencil (wrapped), and x₀.
+#[inline(always)]
+fn row_offsets(st: &Stencil, g: &Geo) -> ([usize; 4], [usize; 4]) {
+    let [nx, ny, nz] = g.n;
+    let (y0, z0) = (st.base[1] as usize, st.base[2] as usize);
+    let mut oz = [0usize; 4];
+    let mut oy = [0usize; 4];
+    for j in 0..4 {
+        let z = if z0 + j >= nz { z0 + j - nz } else { z0 + j };
+        let y = if y0 + j >= ny { y0 + j - ny } else { y0 + j };
+        oz[j] = z * g.plane + st.base[0] as usize;
+        oy[j] = y * nx;
+    }
+    (oz, oy)
+}
+
+/// The three force-density arrays, written by the tasks of one colour at disjoint planes.
+#[derive(Clone, Copy)]
+struct Arrays {
+    x: SyncPtr<f64>,
+    y: SyncPtr<f64>,
+    z: SyncPtr<f64>,
+}
+
+/// Adds the forces of the markers at sorted positions `range` to the node arrays.
+///
+/// # Safety
+/// The arrays have nx·ny·nz elements, `forces` ≥ the marker count, and no other thread
+/// accesses the nodes these markers touch during the call.
+#[inline(always)]
+unsafe fn spread_range<S: Simd>(
+    w: &IbmWeights,
+    g: &Geo,
+    range: Range<usize>,
+    forces: &[[f64; 3]],
+    f: Arrays,
+) {
+    let (px, py, pz) = (f.x.get(), f.y.get(), f.z.get());
+    let stencils = &w.stencils[range];
+    let mut k = 0;
+    while k < stencils.len() {
+        let st = &stencils[k];
+        if !is_fast(st, g) {
+            let force = forces[st.marker as usize];
+            for_each_node(st, g, |i, d| {
+                // SAFETY: i < nx·ny·nz, exclusive access.
+                unsafe {
+                    *px.add(i) += d * force[0];
+                    *py.add(i) += d * force[1];
+                    *pz.add(i) += d * force[2];
+                }
+            });
+            k += 1;
+            continue;
+        }
+        // A group: up to GROUP consecutive markers with the same base node (same 16 rows of
+        // 4 nodes). Each row is loaded and stored once for the group; the adds happen in the
+        // same order as marker by marker, so the result is the same bit for bit.
+        let mut end = k + 1;
+        while end < stencils.len() && end - k < GROUP && stencils[end].base == st.base {
+            end += 1;
+        }
+        let group = &stencils[k..end];
+        let mut gv = [[S::splat(0.0); 3]; GROUP];
+        for (gm, sm) in gv.iter_mut().zip(group) {
+            let force = forces[sm.marker as usize];
+            let wx = S::from_array(sm.w[0]);
+            *gm = [
+                S::mul(wx, S::splat(force[0])),
+                S::mul(wx, S::splat(force[1])),
+                S::mul(wx, S::splat(force[2])),
+            ];
+        }
+        let (oz, oy) = row_offsets(st, g);
+        for a in 0..4 {
+            for b in 0..4 {
+                let i = oz[a] + oy[b];
+                // SAFETY: i + 3 < nx·ny·nz (x₀ + 3 < nx, rows wrapped), exclusive access.
+                unsafe {
+                    let (mut vx, mut vy, mut vz) =
+                        (S::load(px.add(i)), S::load(py.add(i)), S::load(pz.add(i)));
+                    for (gm, sm) in gv.iter().zip(group) {
+                        let s = S::splat(sm.w[2][a] * sm.w[1][b]);
+                        vx = S::mul_add(s, gm[0], vx);
+                        vy = S::mul_add(s, gm[1], vy);
+                        vz = S::mul_add(s, gm[2], vz);
+                    }
+                    S::store(px.add(i), vx);
+                    S::store(py.add(i), vy);
+                    S::store(pz.add(i), vz);
+                }
+            }
+        }
+        k = end;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn spread_range_avx2(
+    w: &IbmWeights,
+    g: &Geo,
+    range: Range<usize>,
+    forces: &[[f64; 3]],
+    f: Arrays,
+) {
+    // SAFETY: caller's contract.
+    unsafe { spread_range::<Avx2>(w, g, range, forces, f) }
+}
+
+/// Spreads chunk `c` with the kernel `w` selected.
+///
+/// # Safety
+/// As [`spread_range`].
+unsafe fn spread_chunk(w: &IbmWeights, g: &Geo, c: usize, forces: &[[f64; 3]], f: Arrays) {
+    let range = w.chunk_range(c);
+    #[cfg(target_arch = "x86_64")]
+    if w.simd {
+        // SAFETY: AVX2 + FMA detected; caller's contract.
+        unsafe { spread_range_avx2(w, g, range, forces, f) };
+        return;
+    }
+    // SAFETY: caller's contract.
+    unsafe { spread_range::<Portable>(w, g, range, forces, f) }
 }
 
 /// Checks the arguments of spreading and interpolation: weights of this grid, three node
@@ -462,12 +1194,20 @@ fn check_args(grid: &IbmGrid, w: &IbmWeights, what: &str, nodes: [usize; 3], mar
     assert!(markers >= w.len, "one {what} value per marker");
 }
 
+fn arrays(fx: &mut [f64], fy: &mut [f64], fz: &mut [f64]) -> Arrays {
+    Arrays {
+        x: SyncPtr(fx.as_mut_ptr()),
+        y: SyncPtr(fy.as_mut_ptr()),
+        z: SyncPtr(fz.as_mut_ptr()),
+    }
+}
+
 /// Spreads marker forces F (lattice force units) to the force densities f (per node, added to
 /// fx, fy, fz): f(x) += Σ_markers δ(x − X) F. Periodic axes wrap; stencil nodes outside
 /// non-periodic walls are dropped, so the total force is conserved exactly (up to round-off)
 /// only for markers at least one node inside the outermost node rows (see the module docs).
-/// Parallel over same-coloured z-slabs on the current rayon pool; the result is bit-identical
-/// to [`spread_serial`] for any thread count.
+/// Parallel over the chunks of one colour after the other on the current rayon pool; the
+/// result is bit-identical to [`spread_serial`] for any thread count.
 ///
 /// # Panics
 /// If `w` was computed for another grid, an array does not have nx·ny·nz entries, or there
@@ -487,28 +1227,24 @@ pub fn spread(
         [fx.len(), fy.len(), fz.len()],
         forces.len(),
     );
-    let slabs = w.slabs();
-    let p = ForcePtrs {
-        fx: fx.as_mut_ptr(),
-        fy: fy.as_mut_ptr(),
-        fz: fz.as_mut_ptr(),
-    };
-    if slabs < 2 || rayon::current_num_threads() < 2 {
-        spread_ordered(w, forces, p, slabs);
+    let g = Geo::new(grid);
+    let f = arrays(fx, fy, fz);
+    let chunks = w.chunks();
+    if chunks < 2 || rayon::current_num_threads() < 2 {
+        spread_ordered(w, &g, forces, f);
         return;
     }
-    for colour in 0..COLOURS.min(slabs) {
-        let count = (slabs - colour).div_ceil(COLOURS);
-        (0..count).into_par_iter().for_each(|k| {
-            let s = colour + COLOURS * k;
-            let markers = w.slab_range(s);
-            // SAFETY: offsets < n (grid checked), slabs of one colour touch disjoint planes.
-            unsafe { spread_markers(w, markers, forces, p) };
-        });
+    for colour in 0..2 {
+        (0..chunks.saturating_sub(colour).div_ceil(2))
+            .into_par_iter()
+            .for_each(|j| {
+                // SAFETY: array lengths checked; chunks of one colour touch disjoint planes.
+                unsafe { spread_chunk(w, &g, colour + 2 * j, forces, f) };
+            });
     }
 }
 
-/// Serial spreading in the same order as [`spread`] (colour by colour): identical
+/// Serial spreading in the same order as [`spread`] (even chunks, then odd ones): identical
 /// results bit for bit. Same contract and panics as [`spread`].
 pub fn spread_serial(
     grid: &IbmGrid,
@@ -525,81 +1261,115 @@ pub fn spread_serial(
         [fx.len(), fy.len(), fz.len()],
         forces.len(),
     );
-    let p = ForcePtrs {
-        fx: fx.as_mut_ptr(),
-        fy: fy.as_mut_ptr(),
-        fz: fz.as_mut_ptr(),
-    };
-    spread_ordered(w, forces, p, w.slabs());
+    spread_ordered(w, &Geo::new(grid), forces, arrays(fx, fy, fz));
 }
 
-fn spread_ordered(w: &IbmWeights, forces: &[[f64; 3]], p: ForcePtrs, slabs: usize) {
-    for colour in 0..COLOURS.min(slabs) {
-        let mut s = colour;
-        while s < slabs {
-            let markers = w.slab_range(s);
-            // SAFETY: offsets < n (grid checked by the caller), single thread.
-            unsafe { spread_markers(w, markers, forces, p) };
-            s += COLOURS;
+fn spread_ordered(w: &IbmWeights, g: &Geo, forces: &[[f64; 3]], f: Arrays) {
+    let chunks = w.chunks();
+    for colour in 0..2 {
+        for c in (colour..chunks).step_by(2) {
+            // SAFETY: array lengths checked by the caller, single thread.
+            unsafe { spread_chunk(w, g, c, forces, f) };
         }
     }
 }
 
-/// Output pointer shared by the interpolation tasks (disjoint elements, see [`interpolate`]).
-#[derive(Clone, Copy)]
-struct OutPtr(*mut [f64; 3]);
-
-impl OutPtr {
-    fn get(self) -> *mut [f64; 3] {
-        self.0
-    }
-}
-
-// SAFETY: each task writes distinct elements (order is a permutation).
-unsafe impl Send for OutPtr {}
-unsafe impl Sync for OutPtr {}
-
-#[inline]
-fn interpolate_one(st: &Stencil, ux: &[f64], uy: &[f64], uz: &[f64]) -> [f64; 3] {
-    let [sx, sy, sz] = &st.ax;
-    let wx = sx.w;
-    let mut u = [0.0f64; 3];
-    for a in 0..4 {
-        let oz = sz.off[a];
-        let wz = sz.w[a];
-        for b in 0..4 {
-            let oyz = oz + sy.off[b];
-            let wyz = wz * sy.w[b];
-            let (rx, ry, rz) = if sx.contiguous {
-                let i0 = oyz + sx.off[0];
-                let (x, y, z) = (&ux[i0..i0 + 4], &uy[i0..i0 + 4], &uz[i0..i0 + 4]);
-                (
-                    wx[0] * x[0] + wx[1] * x[1] + wx[2] * x[2] + wx[3] * x[3],
-                    wx[0] * y[0] + wx[1] * y[1] + wx[2] * y[2] + wx[3] * y[3],
-                    wx[0] * z[0] + wx[1] * z[1] + wx[2] * z[2] + wx[3] * z[3],
-                )
-            } else {
-                let mut r = (0.0, 0.0, 0.0);
-                for c in 0..4 {
-                    let i = oyz + sx.off[c];
-                    r.0 += wx[c] * ux[i];
-                    r.1 += wx[c] * uy[i];
-                    r.2 += wx[c] * uz[i];
+/// Interpolates the markers at sorted positions `range` into `out[marker]`.
+///
+/// # Safety
+/// The arrays have nx·ny·nz elements, `out` ≥ the marker count elements, and no other thread
+/// writes the `out` elements of these markers.
+#[inline(always)]
+unsafe fn interpolate_range<S: Simd>(
+    w: &IbmWeights,
+    g: &Geo,
+    range: Range<usize>,
+    u: [&[f64]; 3],
+    out: SyncPtr<[f64; 3]>,
+) {
+    let (px, py, pz) = (u[0].as_ptr(), u[1].as_ptr(), u[2].as_ptr());
+    for st in &w.stencils[range] {
+        let v = if is_fast(st, g) {
+            let (oz, oy) = row_offsets(st, g);
+            // Per x lane Σ_z φ_z Σ_y φ_y u over the 16 rows, then the dot product with φ_x.
+            let wy = st.w[1].map(S::splat);
+            let (mut ax, mut ay, mut az) = (S::splat(0.0), S::splat(0.0), S::splat(0.0));
+            for a in 0..4 {
+                let (mut px_a, mut py_a, mut pz_a) = (S::splat(0.0), S::splat(0.0), S::splat(0.0));
+                for b in 0..4 {
+                    let i = oz[a] + oy[b];
+                    // SAFETY: i + 3 < nx·ny·nz (x₀ + 3 < nx, rows wrapped).
+                    unsafe {
+                        px_a = S::mul_add(wy[b], S::load(px.add(i)), px_a);
+                        py_a = S::mul_add(wy[b], S::load(py.add(i)), py_a);
+                        pz_a = S::mul_add(wy[b], S::load(pz.add(i)), pz_a);
+                    }
                 }
-                r
-            };
-            u[0] += wyz * rx;
-            u[1] += wyz * ry;
-            u[2] += wyz * rz;
-        }
+                let wz = S::splat(st.w[2][a]);
+                ax = S::mul_add(wz, px_a, ax);
+                ay = S::mul_add(wz, py_a, ay);
+                az = S::mul_add(wz, pz_a, az);
+            }
+            let wx = S::from_array(st.w[0]);
+            [
+                S::hsum(S::mul(wx, ax)),
+                S::hsum(S::mul(wx, ay)),
+                S::hsum(S::mul(wx, az)),
+            ]
+        } else {
+            let mut v = [0.0; 3];
+            for_each_node(st, g, |i, d| {
+                v[0] += d * u[0][i];
+                v[1] += d * u[1][i];
+                v[2] += d * u[2][i];
+            });
+            v
+        };
+        // SAFETY: marker < len ≤ out length; each marker appears once (a permutation).
+        unsafe { out.get().add(st.marker as usize).write(v) };
     }
-    u
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn interpolate_range_avx2(
+    w: &IbmWeights,
+    g: &Geo,
+    range: Range<usize>,
+    u: [&[f64]; 3],
+    out: SyncPtr<[f64; 3]>,
+) {
+    // SAFETY: caller's contract.
+    unsafe { interpolate_range::<Avx2>(w, g, range, u, out) }
+}
+
+/// Interpolates chunk `c` with the kernel `w` selected.
+///
+/// # Safety
+/// As [`interpolate_range`].
+unsafe fn interpolate_chunk(
+    w: &IbmWeights,
+    g: &Geo,
+    c: usize,
+    u: [&[f64]; 3],
+    out: SyncPtr<[f64; 3]>,
+) {
+    let range = w.chunk_range(c);
+    #[cfg(target_arch = "x86_64")]
+    if w.simd {
+        // SAFETY: AVX2 + FMA detected; caller's contract.
+        unsafe { interpolate_range_avx2(w, g, range, u, out) };
+        return;
+    }
+    // SAFETY: caller's contract.
+    unsafe { interpolate_range::<Portable>(w, g, range, u, out) }
 }
 
 /// Interpolates the velocity U(X) = Σ_nodes δ(x − X) u(x) (Δx/Δt) at each marker from the node
-/// arrays ux, uy, uz into `out[m]` (overwritten; entries beyond the marker count untouched).
-/// Exact for a constant field away from walls; a linear field has the first-moment error
-/// (module docs). Parallel over markers; bit-identical for any thread count.
+/// arrays ux, uy, uz into `out[m]` (overwritten; entries beyond the marker count untouched;
+/// 0 for a marker with an empty stencil). Exact for a constant field away from walls; a linear
+/// field has the first-moment error (module docs). Parallel over chunks of markers;
+/// bit-identical for any thread count.
 ///
 /// # Panics
 /// If `w` was computed for another grid, an array does not have nx·ny·nz entries, or `out`
@@ -612,24 +1382,7 @@ pub fn interpolate(
     uz: &[f64],
     out: &mut [[f64; 3]],
 ) {
-    check_args(
-        grid,
-        w,
-        "velocity",
-        [ux.len(), uy.len(), uz.len()],
-        out.len(),
-    );
-    let dst = OutPtr(out.as_mut_ptr());
-    w.stencils[..w.len]
-        .par_iter()
-        .zip(w.order[..w.len].par_iter())
-        .with_min_len(256)
-        .for_each(|(st, &m)| {
-            let u = interpolate_one(st, ux, uy, uz);
-            // SAFETY: `order` is a permutation of 0..len and out.len() ≥ len (checked), so
-            // every element is written by exactly one task.
-            unsafe { *dst.get().add(m as usize) = u };
-        });
+    interpolate_impl(grid, w, [ux, uy, uz], out, true);
 }
 
 /// Serial [`interpolate`] (identical results). Same panics.
@@ -641,14 +1394,155 @@ pub fn interpolate_serial(
     uz: &[f64],
     out: &mut [[f64; 3]],
 ) {
+    interpolate_impl(grid, w, [ux, uy, uz], out, false);
+}
+
+fn interpolate_impl(
+    grid: &IbmGrid,
+    w: &IbmWeights,
+    u: [&[f64]; 3],
+    out: &mut [[f64; 3]],
+    parallel: bool,
+) {
     check_args(
         grid,
         w,
         "velocity",
-        [ux.len(), uy.len(), uz.len()],
+        [u[0].len(), u[1].len(), u[2].len()],
         out.len(),
     );
-    for (st, &m) in w.stencils[..w.len].iter().zip(&w.order[..w.len]) {
-        out[m as usize] = interpolate_one(st, ux, uy, uz);
+    for &m in &w.order[w.valid..w.len] {
+        out[m as usize] = [0.0; 3];
+    }
+    let g = Geo::new(grid);
+    let dst = SyncPtr(out.as_mut_ptr());
+    let chunks = w.chunks();
+    if parallel && chunks > 1 && rayon::current_num_threads() > 1 {
+        (0..chunks).into_par_iter().for_each(|c| {
+            // SAFETY: lengths checked; chunks hold disjoint markers.
+            unsafe { interpolate_chunk(w, &g, c, u, dst) };
+        });
+    } else {
+        for c in 0..chunks {
+            // SAFETY: lengths checked; single thread.
+            unsafe { interpolate_chunk(w, &g, c, u, dst) };
+        }
+    }
+}
+
+/// Sets the force densities to zero at every node [`spread`] adds to with these weights (the
+/// 4×4×4 stencil nodes of all markers inside the lattice), leaving all other nodes as they
+/// are: after `spread` into zeroed arrays, `clear_spread` with the same weights makes them
+/// zero again, writing only the stencil nodes instead of all nx·ny·nz. On lattices of ≥ 4
+/// nodes per axis the nodes come from the per-bucket masks (parallel over z planes, each node
+/// written once); otherwise marker by marker. Same panics as [`spread`] (without forces).
+pub fn clear_spread(
+    grid: &IbmGrid,
+    w: &IbmWeights,
+    fx: &mut [f64],
+    fy: &mut [f64],
+    fz: &mut [f64],
+) {
+    check_args(grid, w, "force", [fx.len(), fy.len(), fz.len()], w.len);
+    let g = Geo::new(grid);
+    if w.valid == 0 {
+        return;
+    }
+    if !g.regular {
+        for st in &w.stencils[..w.valid] {
+            for_each_node(st, &g, |i, _| {
+                fx[i] = 0.0;
+                fy[i] = 0.0;
+                fz[i] = 0.0;
+            });
+        }
+        return;
+    }
+    let f = arrays(fx, fy, fz);
+    let nz = g.n[2];
+    let clear = |planes: Range<usize>| {
+        for z in planes {
+            // SAFETY: each task owns whole planes z of the arrays.
+            unsafe { clear_plane(w, &g, z, f) };
+        }
+    };
+    if rayon::current_num_threads() > 1 {
+        let pieces = 8.min(nz);
+        (0..pieces)
+            .into_par_iter()
+            .for_each(|p| clear(p * nz / pieces..(p + 1) * nz / pieces));
+    } else {
+        clear(0..nz);
+    }
+}
+
+/// Zeroes the stencil nodes of plane `z`: its row (z, y) is covered by the buckets
+/// (z − a, y − b), a, b ∈ 0..4 (wrapped on periodic axes).
+///
+/// # Safety
+/// Arrays of nx·ny·nz elements; no other thread accesses plane z; regular grid with masks.
+unsafe fn clear_plane(w: &IbmWeights, g: &Geo, z: usize, f: Arrays) {
+    let [nx, ny, nz] = g.n;
+    let ny_i = ny as i64;
+    let nz_i = nz as i64;
+    // Buckets of base planes z − 3 … z (those that exist).
+    let mut planes = [usize::MAX; 4];
+    let mut any = false;
+    for a in 0..4 {
+        let zb = z as i64 - a as i64;
+        let zb = if g.periodic[2] {
+            zb.rem_euclid(nz_i)
+        } else if zb < 0 {
+            continue;
+        } else {
+            zb
+        } as usize;
+        let bs = &w.bucket_start;
+        if bs[(zb + 1) * ny].min(w.valid as u32) > bs[zb * ny] {
+            planes[a] = zb;
+            any = true;
+        }
+    }
+    if !any {
+        return;
+    }
+    for y in 0..ny {
+        let row = (z * ny + y) * nx;
+        for word in 0..g.words {
+            let mut m = 0u64;
+            for &zb in &planes {
+                if zb == usize::MAX {
+                    continue;
+                }
+                for b in 0..4 {
+                    let yb = y as i64 - b as i64;
+                    let yb = if g.periodic[1] {
+                        yb.rem_euclid(ny_i)
+                    } else if yb < 0 {
+                        continue;
+                    } else {
+                        yb
+                    } as usize;
+                    m |= w.masks[(zb * ny + yb) * g.words + word];
+                }
+            }
+            while m != 0 {
+                let lo = m.trailing_zeros() as usize;
+                let run = (!(m >> lo)).trailing_zeros() as usize;
+                let x0 = word * 64 + lo;
+                // SAFETY: bits are only set below nx; plane z is this task's.
+                unsafe {
+                    for x in x0..x0 + run {
+                        *f.x.get().add(row + x) = 0.0;
+                        *f.y.get().add(row + x) = 0.0;
+                        *f.z.get().add(row + x) = 0.0;
+                    }
+                }
+                if lo + run >= 64 {
+                    break;
+                }
+                m &= !(((1u64 << run) - 1) << lo);
+            }
+        }
     }
 }

@@ -1,7 +1,9 @@
 //! The fused stream–collide kernel (pull scheme, two population arrays).
 //!
 //! For each fluid node x and velocity i: fᵢ(x) ← fᵢ*(x − eᵢ) from the source array, or, when
-//! x − eᵢ is a wall or a solid node, the half-way bounce-back fᵢ(x) ← f_ī*(x). Then the node
+//! x − eᵢ is a wall or a solid node, the half-way bounce-back fᵢ(x) ← f_ī*(x), plus, for a
+//! wall moving at u_w (see [`crate::lattice::WallMotion`]), Ladd's correction 6 wᵢ ρ₀ (eᵢ·u_w)
+//! (constants taken from the run's table in the plan; runs without one skip it). Then the node
 //! collides (see [`crate::collision`]) and its post-collision populations are written to the
 //! destination array. Storage is structure of arrays: population i of node n at `i·N + n`.
 //!
@@ -14,7 +16,7 @@ use rayon::prelude::*;
 use crate::collision::{Relaxation, collide};
 use crate::d3q19::{E, OPP, Q};
 use crate::lanes::Lanes;
-use crate::plan::{NO_ROW, Plan, RowPlan, population_stride};
+use crate::plan::{NO_CORRECTION, NO_ROW, Plan, RowPlan, population_stride};
 
 /// A force density F (per lattice cell) to apply at each node.
 pub trait ForceDensity: Sync {
@@ -116,7 +118,8 @@ struct Ctx<'a, F> {
 pub enum Operation {
     /// Stream and collide (the LBM step).
     StreamCollide,
-    /// Stream only, no arithmetic: the "copy ceiling" of the benchmark.
+    /// Stream only, no arithmetic: the "copy ceiling" of the benchmark (moving-wall
+    /// corrections are not added either).
     StreamOnly,
 }
 
@@ -234,9 +237,15 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
         let (x0, x1) = (run.x0 as usize, run.x1 as usize);
+        // Moving-wall constants of the run: one test per run, none per node.
+        let correction = if COLLIDE && run.correction != NO_CORRECTION {
+            ctx.plan.wall_corrections.get(run.correction as usize)
+        } else {
+            None
+        };
         if run.wraps {
             for x in x0..x1 {
-                unsafe { wrapping_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x) };
+                unsafe { wrapping_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x, correction) };
             }
             continue;
         }
@@ -249,15 +258,42 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
             bounced &= bounced - 1;
             from[i] = (OPP[i] * ctx.stride + row_base) as isize;
         }
-        let mut x = x0;
-        while x + L <= x1 {
-            unsafe { run_nodes::<L, COLLIDE, MOMENTS, F>(ctx, &from, row_base, x) };
-            x += L;
+        match correction {
+            None => unsafe {
+                stream_run::<L, COLLIDE, MOMENTS, false, F>(ctx, &from, row_base, x0, x1, &[0.0; Q])
+            },
+            Some(c) => unsafe {
+                stream_run::<L, COLLIDE, MOMENTS, true, F>(ctx, &from, row_base, x0, x1, c)
+            },
         }
-        while x < x1 {
-            unsafe { run_nodes::<1, COLLIDE, MOMENTS, F>(ctx, &from, row_base, x) };
-            x += 1;
-        }
+    }
+}
+
+/// Nodes x0..x1 of one run, `L` at a time then one by one; with `CORRECT`, `correction[i]` is
+/// added to population i after the pull (moving walls), otherwise `correction` is ignored.
+#[inline(always)]
+unsafe fn stream_run<
+    const L: usize,
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECT: bool,
+    F: ForceDensity,
+>(
+    ctx: &Ctx<'_, F>,
+    from: &[isize; Q],
+    row_base: usize,
+    x0: usize,
+    x1: usize,
+    correction: &[f64; Q],
+) {
+    let mut x = x0;
+    while x + L <= x1 {
+        unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
+        x += L;
+    }
+    while x < x1 {
+        unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
+        x += 1;
     }
 }
 
@@ -288,13 +324,21 @@ fn prefetch<const HINT: i32>(p: *const f64) {
     let _ = p;
 }
 
-/// `L` nodes of one run starting at x: population i comes from `from[i] + x`.
+/// `L` nodes of one run starting at x: population i comes from `from[i] + x`, plus
+/// `correction[i]` with `CORRECT` (the bounce-back off a moving wall).
 #[inline(always)]
-unsafe fn run_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn run_nodes<
+    const L: usize,
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECT: bool,
+    F: ForceDensity,
+>(
     ctx: &Ctx<'_, F>,
     from: &[isize; Q],
     row_base: usize,
     x: usize,
+    correction: &[f64; Q],
 ) {
     let mut f = [Lanes([0.0f64; L]); Q];
     let src = ctx.src.as_ptr();
@@ -307,17 +351,24 @@ unsafe fn run_nodes<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F:
         }
         f[i] = unsafe { (p as *const Lanes<L>).read_unaligned() };
     }
+    if CORRECT {
+        for (fi, c) in f.iter_mut().zip(correction) {
+            *fi = *fi + *c;
+        }
+    }
     unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x) };
 }
 
-/// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back,
-/// the others are pulled with the wrap.
+/// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back
+/// (plus the moving-wall constants of its run, `correction`, if any), the others are pulled
+/// with the wrap.
 #[inline(always)]
 unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
     row_base: usize,
     x: usize,
+    correction: Option<&[f64; Q]>,
 ) {
     let node = row_base + x;
     let n = ctx.stride;
@@ -332,6 +383,11 @@ unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensit
             let sx = (x as isize - E[i][0] as isize).rem_euclid(nx) as usize;
             ctx.src[i * n + row.source_rows[i] as usize * ctx.nx + sx]
         };
+    }
+    if let Some(c) = correction {
+        for (fi, c) in f.iter_mut().zip(c) {
+            fi.0[0] += *c;
+        }
     }
     unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node) };
 }

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod collision;
 pub mod d3q19;
+pub mod force_field;
 pub mod ibm;
 pub mod kernel;
 pub mod lanes;

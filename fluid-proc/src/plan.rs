@@ -5,8 +5,14 @@
 //! so a run streams as straight vector loads with no per-node test. Bulk nodes are the runs with
 //! mask 0. Only nodes whose pull source wraps a periodic x edge take a scalar path. Solid nodes
 //! are skipped.
+//!
+//! Moving y walls ([`crate::lattice::WallMotion`]) add, to every population bounced off them,
+//! the constant 6 wⱼ ρ₀ (eⱼ·u_w). A run lies in one z-y row, so which wall each of its bounced
+//! links crosses is the same for all its nodes: a run next to a moving wall carries the index of
+//! a table of 19 additive constants ([`Run::correction`]); every other run carries
+//! [`NO_CORRECTION`] and is streamed exactly as without moving walls.
 
-use crate::d3q19::{E, Q};
+use crate::d3q19::{E, Q, W};
 use crate::lattice::{Lattice, wrap};
 
 /// Distance in f64 between the arrays of two consecutive populations: the node count rounded up
@@ -19,6 +25,9 @@ pub fn population_stride(nodes: usize) -> usize {
 /// Marks a pull-source row that does not exist (outside a non-periodic wall).
 pub const NO_ROW: u32 = u32::MAX;
 
+/// Marks a run without wall-velocity correction (all its bounced links hit walls at rest).
+pub const NO_CORRECTION: u32 = u32::MAX;
+
 /// One run of consecutive nodes of a row with the same treatment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Run {
@@ -30,6 +39,9 @@ pub struct Run {
     pub mask: u32,
     /// `true`: some pull source wraps a periodic x edge; streamed node by node.
     pub wraps: bool,
+    /// Index into [`Plan::wall_corrections`] of the constants added to the run's populations
+    /// after the pull (moving walls), or [`NO_CORRECTION`].
+    pub correction: u32,
 }
 
 /// One z-y row of the lattice.
@@ -54,6 +66,11 @@ pub struct Plan {
     /// Per node: bit i set when the pull source of velocity i (node − eᵢ) is a wall or solid
     /// node, so that the population is bounced back from the node itself. Used by wrapping nodes.
     pub wall_links: Vec<u32>,
+    /// Distinct tables of wall-velocity corrections, referenced by [`Run::correction`]: entry j
+    /// is Δfⱼ = 2 wⱼ ρ₀ (eⱼ·u_w)/c_s² = 6 wⱼ ρ₀ (eⱼ·u_w) (lattice units of a population, i.e. of
+    /// density) for a link j bounced off a wall moving at u_w, 0 for every other j. Empty when
+    /// the lattice has no moving walls.
+    pub wall_corrections: Vec<[f64; Q]>,
     /// Number of fluid nodes (updated per step).
     pub fluid_nodes: usize,
 }
@@ -65,6 +82,7 @@ impl Plan {
         let mut wall_links = vec![0u32; lattice.len()];
         let mut rows = Vec::new();
         let mut runs = Vec::new();
+        let mut wall_corrections = Vec::new();
         let mut fluid_nodes = 0;
         for z in 0..nz {
             for y in 0..ny {
@@ -78,6 +96,21 @@ impl Plan {
                 }
                 let first = runs.len() as u32;
                 let mut current: Option<Run> = None;
+                // Within a row the correction depends on the mask only (the row's y fixes which
+                // wall each bounced link crosses), so it is looked up when a run starts.
+                let mut correction_of = |mask: u32| match wall_correction(lattice, y, mask) {
+                    None => NO_CORRECTION,
+                    Some(table) => {
+                        let k = wall_corrections
+                            .iter()
+                            .position(|t| *t == table)
+                            .unwrap_or_else(|| {
+                                wall_corrections.push(table);
+                                wall_corrections.len() - 1
+                            });
+                        k as u32
+                    }
+                };
                 for x in 0..nx {
                     let node = lattice.index(x, y, z);
                     if lattice.solid[node] {
@@ -109,6 +142,7 @@ impl Plan {
                                 x1: x as u32 + 1,
                                 mask,
                                 wraps,
+                                correction: correction_of(mask),
                             });
                         }
                     }
@@ -130,7 +164,37 @@ impl Plan {
             rows,
             runs,
             wall_links,
+            wall_corrections,
             fluid_nodes,
         }
     }
+}
+
+/// The wall-velocity corrections of a node in row y whose bounced links are `mask`, or `None`
+/// when they are all zero (no moving walls, or none crossed). Link j crosses the y_min wall
+/// when its pull source y − e_jy is below 0, the y_max wall when above ny − 1 (also for a
+/// diagonal link that crosses an x wall too: the y wall's velocity wins); any other bounced link
+/// (x or z wall, solid node) has u_w = 0.
+fn wall_correction(lattice: &Lattice, y: usize, mask: u32) -> Option<[f64; Q]> {
+    let walls = lattice.moving_walls.as_ref()?;
+    if lattice.periodic[1] {
+        return None;
+    }
+    let mut table = [0.0; Q];
+    for (j, e) in E.iter().enumerate().skip(1) {
+        if mask & (1 << j) == 0 {
+            continue;
+        }
+        let sy = y as i64 - e[1] as i64;
+        let u = if sy < 0 {
+            walls.y_min
+        } else if sy >= lattice.ny as i64 {
+            walls.y_max
+        } else {
+            continue;
+        };
+        let e_dot_u = e[0] as f64 * u[0] + e[1] as f64 * u[1] + e[2] as f64 * u[2];
+        table[j] = 6.0 * W[j] * walls.rho0 * e_dot_u;
+    }
+    table.iter().any(|c| *c != 0.0).then_some(table)
 }

@@ -4,6 +4,7 @@ use protocol::scene::Scene;
 
 use crate::collision::Relaxation;
 use crate::d3q19::{E, Q, W};
+use crate::force_field::{BodyPlusField, ForceField};
 use crate::kernel::{MomentsOut, Operation, Simd, UniformForce, stream_collide};
 use crate::lattice::Lattice;
 use crate::plan::{Plan, population_stride};
@@ -211,6 +212,53 @@ impl FluidSolver {
     /// `steps` steps of pull streaming without collision (the copy ceiling of the benchmark).
     pub fn stream_only(&mut self, steps: u64) {
         self.run(Operation::StreamOnly, steps, false);
+    }
+
+    /// Runs `body` inside the solver's thread pool (the IBM kernel's parallel loops then use
+    /// the solver's threads).
+    pub fn install<R: Send>(&self, body: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(body)
+    }
+
+    /// Advances one step with the force density body force + `field` (the spread membrane
+    /// forces, SPEC.md §4) and stores ρ and u of this step: the velocity u(t) = (Σ fᵢ eᵢ + F/2)/ρ
+    /// the kernel computes while colliding, i.e. with the same force F(t) that was spread from
+    /// the membrane positions X(t) — the velocity to interpolate at X(t).
+    pub fn advance_with_field(&mut self, field: &ForceField) {
+        let pool = self.pool.clone();
+        pool.install(|| {
+            let n = self.lattice.len();
+            let nx = self.lattice.nx;
+            assert!(
+                field.fx.len() == n && field.fy.len() == n && field.fz.len() == n,
+                "force field of another lattice"
+            );
+            let force = BodyPlusField {
+                body: self.body_force,
+                field,
+            };
+            let moments = MomentsOut {
+                rho: &mut self.moments.rho,
+                ux: &mut self.moments.ux,
+                uy: &mut self.moments.uy,
+                uz: &mut self.moments.uz,
+            };
+            stream_collide(
+                &self.plan,
+                nx,
+                n,
+                &self.current,
+                &mut self.next,
+                Some(moments),
+                &force,
+                self.relax,
+                Operation::StreamCollide,
+                self.simd,
+            );
+            std::mem::swap(&mut self.current, &mut self.next);
+            self.step += 1;
+            self.moments.step = self.step;
+        });
     }
 
     fn run(&mut self, op: Operation, steps: u64, store_last: bool) {

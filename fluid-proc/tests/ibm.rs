@@ -1,11 +1,12 @@
 //! Immersed-boundary kernel (SPEC.md §4): moments of the 4-point cosine kernel, force
-//! conservation, exactness, adjointness, parallel determinism and no allocation per step.
+//! conservation, exactness, adjointness, parallel determinism (SIMD and portable arithmetic),
+//! empty stencils, clearing of the spread nodes and no allocation per step.
 
 // Fixed 4-point stencils read clearest (and unroll) as indexed loops.
 #![allow(clippy::needless_range_loop)]
 
 use fluid_proc::ibm::{
-    IbmGrid, IbmWeights, interpolate, interpolate_serial, spread, spread_serial,
+    IbmGrid, IbmWeights, clear_spread, interpolate, interpolate_serial, spread, spread_serial,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::f64::consts::PI;
@@ -418,7 +419,7 @@ fn naive_spread(g: &IbmGrid, pos: &[[f64; 3]], forces: &[[f64; 3]], f: &mut [Vec
 fn parallel_equals_serial_bit_for_bit_for_any_thread_count() {
     let _serial = serial();
     let mut rng = Rng(5);
-    for g in [CHANNEL, BOX] {
+    for (g, simd) in [(CHANNEL, true), (BOX, true), (CHANNEL, false), (BOX, false)] {
         let d = [g.nx as f64, g.ny as f64, g.nz as f64];
         let pos: Vec<[f64; 3]> = (0..5000)
             .map(|_| {
@@ -437,7 +438,9 @@ fn parallel_equals_serial_bit_for_bit_for_any_thread_count() {
             random_field(n, &mut rng),
         ];
         let mut w = IbmWeights::new(pos.len());
+        w.set_simd(simd);
         w.compute(&g, &pos);
+        assert!(w.chunks() >= 2, "{g:?}: spreading should be parallel");
         let mut fs = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         {
             let [a, b, c] = &mut fs;
@@ -462,6 +465,7 @@ fn parallel_equals_serial_bit_for_bit_for_any_thread_count() {
                 .expect("pool");
             pool.install(|| {
                 let mut wp = IbmWeights::new(pos.len());
+                wp.set_simd(simd);
                 wp.compute(&g, &pos);
                 let mut fp = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
                 {
@@ -529,6 +533,8 @@ fn steady_state_step_does_not_allocate() {
         .num_threads(2)
         .build()
         .expect("pool");
+    // Every worker thread has started (a starting worker allocates its job queue once).
+    pool.broadcast(|_| ());
     pool.install(|| {
         let mut w = IbmWeights::new(pos.len());
         let step = |w: &mut IbmWeights, f: &mut [Vec<f64>; 3], out: &mut [[f64; 3]]| {
@@ -545,4 +551,342 @@ fn steady_state_step_does_not_allocate() {
         let after = ALLOCATIONS.load(Ordering::Relaxed);
         assert_eq!(after - before, 0, "allocations during steady-state steps");
     });
+}
+
+/// Markers in a few planes only, at the periodic seam and at the walls (uneven chunks), a
+/// clustered capsule-like shell and markers on shared base nodes (spreading groups): parallel
+/// equals serial bit for bit, and both match the naive kernel.
+#[test]
+fn uneven_and_clustered_markers_stay_deterministic() {
+    let _serial = serial();
+    let g = IbmGrid {
+        nx: 30,
+        ny: 14,
+        nz: 120,
+        periodic: [false, false, true],
+    };
+    let mut rng = Rng(77);
+    let mut pos = Vec::new();
+    // A thin sheet of markers in planes 118 … 121 (across the seam) …
+    for _ in 0..1500 {
+        pos.push([
+            rng.range(-0.5, 29.5),
+            rng.range(-0.5, 13.5),
+            rng.range(117.5, 121.5),
+        ]);
+    }
+    // … a dense shell (radius 4) like one capsule …
+    let golden = PI * (3.0 - 5f64.sqrt());
+    for i in 0..2000 {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
+        let r = (1.0 - y * y).sqrt();
+        let t = golden * i as f64;
+        pos.push([
+            15.0 + 4.0 * r * t.cos(),
+            7.0 + 4.0 * y,
+            50.0 + 4.0 * r * t.sin(),
+        ]);
+    }
+    // … and many markers sharing a few base nodes.
+    for i in 0..600 {
+        let c = (i % 5) as f64;
+        pos.push([
+            3.0 + c + rng.range(0.0, 0.999),
+            5.25,
+            80.5 + rng.range(0.0, 0.5),
+        ]);
+    }
+    let forces = random_vec3(pos.len(), &mut rng);
+    let n = g.nodes();
+    let u = [
+        random_field(n, &mut rng),
+        random_field(n, &mut rng),
+        random_field(n, &mut rng),
+    ];
+    let mut w = IbmWeights::new(pos.len());
+    w.compute(&g, &pos);
+    assert!(
+        w.chunks() >= 2 && w.chunks() % 2 == 0,
+        "{} chunks",
+        w.chunks()
+    );
+    let mut fs = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    {
+        let [a, b, c] = &mut fs;
+        spread_serial(&g, &w, &forces, a, b, c);
+    }
+    let mut fnaive = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    naive_spread(&g, &pos, &forces, &mut fnaive);
+    for k in 0..3 {
+        for i in 0..n {
+            assert!((fs[k][i] - fnaive[k][i]).abs() <= 1e-12, "naive {k} {i}");
+        }
+    }
+    let mut us = vec![[0.0; 3]; pos.len()];
+    interpolate_serial(&g, &w, &u[0], &u[1], &u[2], &mut us);
+    for threads in [2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            let mut wp = IbmWeights::new(pos.len());
+            wp.compute(&g, &pos);
+            let mut fp = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+            {
+                let [a, b, c] = &mut fp;
+                spread(&g, &wp, &forces, a, b, c);
+            }
+            for k in 0..3 {
+                for i in 0..n {
+                    assert_eq!(fp[k][i].to_bits(), fs[k][i].to_bits(), "{threads} threads");
+                }
+            }
+            let mut up = vec![[0.0; 3]; pos.len()];
+            interpolate(&g, &wp, &u[0], &u[1], &u[2], &mut up);
+            for m in 0..pos.len() {
+                for k in 0..3 {
+                    assert_eq!(up[m][k].to_bits(), us[m][k].to_bits());
+                }
+            }
+        });
+    }
+}
+
+#[test]
+fn simd_and_portable_arithmetic_agree_to_round_off() {
+    let _serial = serial();
+    let mut rng = Rng(8);
+    for g in [CHANNEL, BOX] {
+        let d = [g.nx as f64, g.ny as f64, g.nz as f64];
+        let pos: Vec<[f64; 3]> = (0..3000)
+            .map(|_| {
+                [
+                    rng.range(-0.5, d[0] - 0.5),
+                    rng.range(-0.5, d[1] - 0.5),
+                    rng.range(-0.5, d[2] - 0.5),
+                ]
+            })
+            .collect();
+        let forces = random_vec3(pos.len(), &mut rng);
+        let n = g.nodes();
+        let u = [
+            random_field(n, &mut rng),
+            random_field(n, &mut rng),
+            random_field(n, &mut rng),
+        ];
+        let mut results = Vec::new();
+        for simd in [true, false] {
+            let mut w = IbmWeights::new(pos.len());
+            w.set_simd(simd);
+            assert!(!w.simd() || simd);
+            w.compute(&g, &pos);
+            let mut f = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+            {
+                let [a, b, c] = &mut f;
+                spread(&g, &w, &forces, a, b, c);
+            }
+            let mut out = vec![[0.0; 3]; pos.len()];
+            interpolate(&g, &w, &u[0], &u[1], &u[2], &mut out);
+            results.push((f, out));
+        }
+        let (f1, u1) = &results[0];
+        let (f2, u2) = &results[1];
+        for k in 0..3 {
+            for i in 0..n {
+                assert!((f1[k][i] - f2[k][i]).abs() <= 1e-13, "force {k} {i}");
+            }
+        }
+        for m in 0..pos.len() {
+            for k in 0..3 {
+                assert!((u1[m][k] - u2[m][k]).abs() <= 1e-13, "velocity {m} {k}");
+            }
+        }
+    }
+}
+
+#[test]
+fn empty_stencils_neither_spread_nor_receive() {
+    let _serial = serial();
+    let g = CHANNEL;
+    let n = g.nodes();
+    // A non-finite coordinate, markers entirely beyond a wall (all four x or y stencil nodes
+    // outside), one far away, and one ordinary marker.
+    let pos = vec![
+        [f64::NAN, 5.0, 5.0],
+        [3.0, f64::INFINITY, 5.0],
+        [-2.5, 5.0, 5.0],
+        [g.nx as f64 + 1.5, 5.0, 5.0],
+        [4.0, -4.0, 5.0],
+        [1e30, 5.0, 5.0],
+        [5.3, 6.1, 7.2],
+    ];
+    let forces = vec![[1.0, 2.0, 3.0]; pos.len()];
+    let mut w = IbmWeights::new(pos.len());
+    w.compute(&g, &pos);
+    let (mut fx, mut fy, mut fz) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    spread(&g, &w, &forces, &mut fx, &mut fy, &mut fz);
+    let got = [total(&fx), total(&fy), total(&fz)];
+    for k in 0..3 {
+        assert!(
+            (got[k] - forces[6][k]).abs() < 1e-14,
+            "only the last marker spreads"
+        );
+    }
+    let u = [vec![1.0; n], vec![2.0; n], vec![3.0; n]];
+    let mut out = vec![[9.0; 3]; pos.len()];
+    interpolate(&g, &w, &u[0], &u[1], &u[2], &mut out);
+    for m in 0..6 {
+        assert_eq!(out[m], [0.0; 3], "marker {m}");
+    }
+    for k in 0..3 {
+        assert!((out[6][k] - (k + 1) as f64).abs() < 1e-14);
+    }
+    clear_spread(&g, &w, &mut fx, &mut fy, &mut fz);
+    assert!([&fx, &fy, &fz].iter().all(|f| f.iter().all(|&v| v == 0.0)));
+}
+
+/// Markers anywhere (walls, periodic seams, beyond walls), on regular lattices and on ones
+/// with an axis of < 4 nodes.
+fn clear_cases(rng: &mut Rng) -> Vec<(IbmGrid, Vec<[f64; 3]>)> {
+    let grids = [
+        CHANNEL,
+        BOX,
+        IbmGrid {
+            nx: 6,
+            ny: 6,
+            nz: 5,
+            periodic: [true, true, true],
+        },
+        IbmGrid {
+            nx: 3,
+            ny: 7,
+            nz: 9,
+            periodic: [false, true, false],
+        },
+        IbmGrid {
+            nx: 70,
+            ny: 5,
+            nz: 12,
+            periodic: [true, false, false],
+        },
+    ];
+    grids
+        .iter()
+        .map(|g| {
+            let d = [g.nx as f64, g.ny as f64, g.nz as f64];
+            let pos = (0..1500)
+                .map(|_| {
+                    [
+                        rng.range(-2.0, d[0] + 1.0),
+                        rng.range(-2.0, d[1] + 1.0),
+                        rng.range(-2.0, d[2] + 1.0),
+                    ]
+                })
+                .collect();
+            (*g, pos)
+        })
+        .collect()
+}
+
+#[test]
+fn clear_spread_makes_spread_arrays_zero_again() {
+    let _serial = serial();
+    let mut rng = Rng(31);
+    for (g, pos) in clear_cases(&mut rng) {
+        let forces = random_vec3(pos.len(), &mut rng);
+        let n = g.nodes();
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            pool.install(|| {
+                let mut w = IbmWeights::new(pos.len());
+                let (mut fx, mut fy, mut fz) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+                // Two steps with different positions: each clear undoes its own spread.
+                for shift in [0.0, 0.37] {
+                    let p: Vec<[f64; 3]> = pos
+                        .iter()
+                        .map(|p| [p[0] + shift, p[1], p[2] - shift])
+                        .collect();
+                    w.compute(&g, &p);
+                    spread(&g, &w, &forces, &mut fx, &mut fy, &mut fz);
+                    assert!(fx.iter().any(|&v| v != 0.0));
+                    clear_spread(&g, &w, &mut fx, &mut fy, &mut fz);
+                    for f in [&fx, &fy, &fz] {
+                        assert!(
+                            f.iter().all(|&v| v.to_bits() == 0),
+                            "{g:?}, {threads} threads: not all +0.0"
+                        );
+                    }
+                }
+            });
+        }
+    }
+}
+
+#[test]
+fn clear_spread_leaves_nodes_away_from_the_markers_alone() {
+    let _serial = serial();
+    let mut rng = Rng(32);
+    for (g, pos) in clear_cases(&mut rng) {
+        // Fewer markers, so that most nodes are away from all of them.
+        let pos = &pos[..40];
+        let forces = random_vec3(pos.len(), &mut rng);
+        let n = g.nodes();
+        let d = [g.nx as i64, g.ny as i64, g.nz as i64];
+        // Per node: in some marker's weighted stencil (must be cleared), or farther than 3
+        // nodes beyond every marker's stencil along some axis (must be kept).
+        let mut in_stencil = vec![false; n];
+        let mut near = vec![false; n];
+        for p in pos {
+            let b: Vec<i64> = p.iter().map(|x| x.floor() as i64 - 1).collect();
+            for dz in -3..7 {
+                for dy in -3..7 {
+                    for dx in -3..7 {
+                        let idx = [b[0] + dx, b[1] + dy, b[2] + dz];
+                        let mut wi = [0usize; 3];
+                        let mut ok = true;
+                        let mut wt = 1.0;
+                        for k in 0..3 {
+                            wt *= phi(p[k] - idx[k] as f64);
+                            if g.periodic[k] {
+                                wi[k] = idx[k].rem_euclid(d[k]) as usize;
+                            } else if idx[k] < 0 || idx[k] >= d[k] {
+                                ok = false;
+                            } else {
+                                wi[k] = idx[k] as usize;
+                            }
+                        }
+                        if ok {
+                            let i = (wi[2] * g.ny + wi[1]) * g.nx + wi[0];
+                            near[i] = true;
+                            if wt > 0.0 {
+                                in_stencil[i] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut w = IbmWeights::new(pos.len());
+        w.compute(&g, pos);
+        let mut f = [vec![5.0; n], vec![-6.0; n], vec![7.0; n]];
+        {
+            let [a, b, c] = &mut f;
+            spread(&g, &w, &forces, a, b, c);
+            clear_spread(&g, &w, a, b, c);
+        }
+        let sentinel = [5.0, -6.0, 7.0];
+        for i in 0..n {
+            for k in 0..3 {
+                if in_stencil[i] {
+                    assert_eq!(f[k][i], 0.0, "{g:?}: stencil node {i} not cleared");
+                } else if !near[i] {
+                    assert_eq!(f[k][i], sentinel[k], "{g:?}: node {i} far away changed");
+                }
+            }
+        }
+    }
 }

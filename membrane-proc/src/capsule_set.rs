@@ -172,6 +172,12 @@ impl CapsuleSet {
         self.pool.current_num_threads()
     }
 
+    /// The set's thread pool (for work on its capsules that is not a force evaluation, such as
+    /// the health checks).
+    pub fn pool(&self) -> Arc<rayon::ThreadPool> {
+        self.pool.clone()
+    }
+
     /// Runs `body` inside the set's thread pool; force evaluations inside then hand no job to
     /// the pool from outside (the time loop of a participant runs this way).
     pub fn in_pool<R: Send>(&mut self, body: impl FnOnce(&mut CapsuleSet) -> R + Send) -> R {

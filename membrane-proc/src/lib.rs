@@ -6,6 +6,8 @@ pub mod bending;
 pub mod capsule_set;
 pub mod health;
 pub mod icosphere;
+pub mod observables;
+pub mod participant;
 pub mod placement;
 pub mod reference;
 pub mod repulsion;

@@ -3,5 +3,6 @@
 
 pub mod duct;
 pub mod messages;
+pub mod participant;
 pub mod scene;
 pub mod services;

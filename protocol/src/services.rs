@@ -9,7 +9,10 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::messages::{Command, FieldHeader, FluidStatus, Header, PROTOCOL_VERSION};
+use crate::messages::{
+    Command, FieldHeader, FluidStatus, Header, MembraneStatus, NodeHeader, PROTOCOL_VERSION,
+    TopologyHeader, Vec3,
+};
 
 /// Attribute key carrying the protocol version on every service.
 pub const PROTOCOL_ATTRIBUTE: &str = "clogsim-protocol-version";
@@ -77,9 +80,37 @@ impl ServiceNames {
     pub fn fluid_wake(&self) -> String {
         format!("{}/fluid/wake", self.prefix)
     }
-    /// Event: wakes the coordinator (a fluid status or fields are waiting).
+    /// Event: wakes the coordinator (a status or a snapshot is waiting).
     pub fn coordinator_wake(&self) -> String {
         format!("{}/coordinator/wake", self.prefix)
+    }
+    /// Commands to the membrane ([`Command`]).
+    pub fn membrane_command(&self) -> String {
+        format!("{}/membrane/command", self.prefix)
+    }
+    /// Status of the membrane ([`MembraneStatus`]).
+    pub fn membrane_status(&self) -> String {
+        format!("{}/membrane/status", self.prefix)
+    }
+    /// Capsule snapshots ([`Vec3`] with a [`NodeHeader`]: positions, then velocities).
+    pub fn membrane_capsules(&self) -> String {
+        format!("{}/membrane/capsules", self.prefix)
+    }
+    /// Mesh topology (`[u32]` triangles with a [`TopologyHeader`]; history 1).
+    pub fn membrane_topology(&self) -> String {
+        format!("{}/membrane/topology", self.prefix)
+    }
+    /// Event: wakes the membrane (a command, the scene or fluid velocities are waiting).
+    pub fn membrane_wake(&self) -> String {
+        format!("{}/membrane/wake", self.prefix)
+    }
+    /// Node positions and forces of each step, membrane → fluid ([`Vec3`] with a [`NodeHeader`]).
+    pub fn exchange_nodes(&self) -> String {
+        format!("{}/exchange/nodes", self.prefix)
+    }
+    /// Fluid velocities at the nodes of each step, fluid → membrane ([`Vec3`] with a [`NodeHeader`]).
+    pub fn exchange_velocities(&self) -> String {
+        format!("{}/exchange/velocities", self.prefix)
     }
 }
 
@@ -201,32 +232,182 @@ impl<S: iceoryx2::service::Service> FluidServices<S> {
                 .subscriber_max_buffer_size(1)
                 .subscriber_max_borrowed_samples(1)
         );
-        let event = |n: String| -> Result<event::PortFactory<S>, ServiceError> {
-            let b = node
-                .service_builder(&name(&n)?)
-                .event()
-                .max_notifiers(4)
-                .max_listeners(2);
-            Ok(match side {
-                Side::Create => {
-                    let spec = specifier().map_err(fail(&n, "defining attributes"))?;
-                    b.create_with_attributes(&spec)
-                        .map_err(|e| fail(&n, "create")(format!("{e:?}")))?
-                }
-                Side::Open => {
-                    let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
-                    b.open_with_attributes(&ver)
-                        .map_err(|e| fail(&n, "open")(format!("{e:?}")))?
-                }
-            })
-        };
         Ok(FluidServices {
             scene,
             command,
             status,
             fields,
-            fluid_wake: event(names.fluid_wake())?,
-            coordinator_wake: event(names.coordinator_wake())?,
+            fluid_wake: event_service(node, side, names.fluid_wake())?,
+            coordinator_wake: event_service(node, side, names.coordinator_wake())?,
+        })
+    }
+}
+
+/// An event service (wake-ups) of up to 4 notifiers and 2 listeners.
+fn event_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    side: Side,
+    n: String,
+) -> Result<event::PortFactory<S>, ServiceError> {
+    let b = node
+        .service_builder(&name(&n)?)
+        .event()
+        .max_notifiers(4)
+        .max_listeners(2);
+    Ok(match side {
+        Side::Create => {
+            let spec = specifier().map_err(fail(&n, "defining attributes"))?;
+            b.create_with_attributes(&spec)
+                .map_err(|e| fail(&n, "create")(format!("{e:?}")))?
+        }
+        Side::Open => {
+            let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
+            b.open_with_attributes(&ver).map_err(|e| {
+                fail(&n, "open")(format!(
+                    "{e:?} (the service must exist with protocol version {PROTOCOL_VERSION}, iceoryx2 {})",
+                    crate::messages::ICEORYX2_VERSION
+                ))
+            })?
+        }
+    })
+}
+
+/// The services between the coordinator and the membrane participant. The scene and
+/// `coordinator/wake` are shared with [`FluidServices`], which creates them: these are always
+/// opened (create the fluid services first).
+pub struct MembraneServices<S: iceoryx2::service::Service> {
+    /// Scene text (shared with the fluid).
+    pub scene: PubSub<S, [u8], Header>,
+    /// Commands to the membrane.
+    pub command: PubSub<S, Command, ()>,
+    /// Membrane status.
+    pub status: PubSub<S, MembraneStatus, ()>,
+    /// Capsule snapshots (positions then velocities).
+    pub capsules: PubSub<S, [Vec3], NodeHeader>,
+    /// Mesh topology of one capsule (history 1).
+    pub topology: PubSub<S, [u32], TopologyHeader>,
+    /// Wakes the membrane.
+    pub membrane_wake: event::PortFactory<S>,
+    /// Wakes the coordinator (shared with the fluid).
+    pub coordinator_wake: event::PortFactory<S>,
+}
+
+impl<S: iceoryx2::service::Service> MembraneServices<S> {
+    /// Creates or opens the membrane services of run `run_id` on `node`.
+    pub fn new(
+        node: &Node<S>,
+        run_id: u64,
+        side: Side,
+    ) -> Result<MembraneServices<S>, ServiceError> {
+        let names = ServiceNames::new(run_id);
+        let scene = pubsub!(
+            node,
+            Side::Open,
+            names.scene(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[u8]>()
+                .user_header::<Header>()
+                .max_publishers(1)
+                .max_subscribers(8)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+        );
+        let command = pubsub!(
+            node,
+            side,
+            names.membrane_command(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<Command>()
+                .max_publishers(1)
+                .max_subscribers(2)
+                .subscriber_max_buffer_size(8)
+        );
+        let status = pubsub!(
+            node,
+            side,
+            names.membrane_status(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<MembraneStatus>()
+                .max_publishers(1)
+                .max_subscribers(4)
+                .subscriber_max_buffer_size(32)
+        );
+        let capsules = pubsub!(
+            node,
+            side,
+            names.membrane_capsules(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[Vec3]>()
+                .user_header::<NodeHeader>()
+                .max_publishers(1)
+                .max_subscribers(2)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+        );
+        let topology = pubsub!(
+            node,
+            side,
+            names.membrane_topology(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[u32]>()
+                .user_header::<TopologyHeader>()
+                .max_publishers(1)
+                .max_subscribers(4)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+        );
+        Ok(MembraneServices {
+            scene,
+            command,
+            status,
+            capsules,
+            topology,
+            membrane_wake: event_service(node, side, names.membrane_wake())?,
+            coordinator_wake: event_service(node, Side::Open, names.coordinator_wake())?,
+        })
+    }
+}
+
+/// The per-step node exchange between the fluid and the membrane. The wake-up events belong to
+/// [`FluidServices`] and [`MembraneServices`] and are always opened (create those first).
+pub struct ExchangeServices<S: iceoryx2::service::Service> {
+    /// Node positions X and forces F of a step, membrane → fluid.
+    pub nodes: PubSub<S, [Vec3], NodeHeader>,
+    /// Fluid velocities u at the nodes of a step, fluid → membrane.
+    pub velocities: PubSub<S, [Vec3], NodeHeader>,
+    /// Wakes the fluid.
+    pub fluid_wake: event::PortFactory<S>,
+    /// Wakes the membrane.
+    pub membrane_wake: event::PortFactory<S>,
+}
+
+impl<S: iceoryx2::service::Service> ExchangeServices<S> {
+    /// Creates or opens the exchange services of run `run_id` on `node`.
+    pub fn new(
+        node: &Node<S>,
+        run_id: u64,
+        side: Side,
+    ) -> Result<ExchangeServices<S>, ServiceError> {
+        let names = ServiceNames::new(run_id);
+        let array = |n: String| -> Result<PubSub<S, [Vec3], NodeHeader>, ServiceError> {
+            Ok(pubsub!(
+                node,
+                side,
+                n,
+                |b: iceoryx2::service::builder::Builder<S>| b
+                    .publish_subscribe::<[Vec3]>()
+                    .user_header::<NodeHeader>()
+                    .max_publishers(1)
+                    .max_subscribers(2)
+                    .subscriber_max_buffer_size(2)
+                    .subscriber_max_borrowed_samples(1)
+            ))
+        };
+        Ok(ExchangeServices {
+            nodes: array(names.exchange_nodes())?,
+            velocities: array(names.exchange_velocities())?,
+            fluid_wake: event_service(node, Side::Open, names.fluid_wake())?,
+            membrane_wake: event_service(node, Side::Open, names.membrane_wake())?,
         })
     }
 }

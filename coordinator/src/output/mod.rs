@@ -1,7 +1,12 @@
-//! Output files: results.h5 and its XDMF sidecar.
+//! Output files: results.h5 and its XDMF sidecars (results.xmf for the fluid, capsules.xmf for
+//! the capsules).
 
+mod capsules;
 mod results_file;
 mod xdmf;
 
+pub use capsules::{
+    CAPSULES_XMF_NAME, CapsuleLayout, CapsuleOutput, CapsuleSeries, read_capsule_series,
+};
 pub use results_file::{OutputError, ResultsFile, StatusRecord, read_timeseries};
 pub use xdmf::write_xdmf;

@@ -13,11 +13,11 @@ use hdf5::{Dataset, File, Group, Location};
 use super::xdmf::write_xdmf;
 
 /// File name of the HDF5 results file inside the output directory.
-const H5_NAME: &str = "results.h5";
+pub(crate) const H5_NAME: &str = "results.h5";
 /// File name of the XDMF sidecar inside the output directory.
 const XMF_NAME: &str = "results.xmf";
 /// Chunk length (records) of the resizable time-series datasets.
-const SERIES_CHUNK: usize = 1024;
+pub(crate) const SERIES_CHUNK: usize = 1024;
 
 /// Errors writing output; each names the file and what failed.
 #[derive(Debug, thiserror::Error)]
@@ -116,9 +116,9 @@ struct Series {
 #[derive(Debug)]
 pub struct ResultsFile {
     /// The HDF5 file, open for writing.
-    file: File,
+    pub(crate) file: File,
     /// Path of `results.h5`.
-    path: PathBuf,
+    pub(crate) path: PathBuf,
     /// Path of the XDMF sidecar `results.xmf`.
     xmf_path: PathBuf,
     /// The `/timeseries` datasets.
@@ -407,7 +407,12 @@ fn append<T: hdf5::H5Type>(
 
 /// Writes the scalar variable-length UTF-8 string attribute `name` = `value` on `loc`, replacing
 /// any attribute of that name.
-fn write_str_attr(loc: &Location, path: &Path, name: &str, value: &str) -> Result<(), OutputError> {
+pub(crate) fn write_str_attr(
+    loc: &Location,
+    path: &Path,
+    name: &str,
+    value: &str,
+) -> Result<(), OutputError> {
     let what = format!("writing attribute {name:?}");
     let value: VarLenUnicode = value
         .parse()

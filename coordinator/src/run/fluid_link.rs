@@ -1,8 +1,5 @@
-//! The coordinator's side of the fluid services: creates them, hands over the scene, sends
-//! commands and waits — blocking on the iceoryx2 event, never spinning — for the answers,
-//! while watching the participant for death and silence.
-
-use std::time::{Duration, Instant};
+//! The coordinator's side of the fluid services: creates them, hands over the scene and takes
+//! the field snapshots.
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -10,18 +7,17 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::messages::{
-    Action, Command, FIELD_COMPONENTS, FieldHeader, FluidStatus, Header, MessageKind,
-    ParticipantState, decode_message,
+    Command, FIELD_COMPONENTS, FieldHeader, FluidStatus, Header, MessageKind,
 };
 use protocol::services::{EVENT_MESSAGE, FluidServices, ServiceError, Side};
 
 use super::RunError;
-use super::peer::Peer;
+use super::status_port::StatusPort;
 
-/// How long one blocking wait lasts before the participant's liveness is checked again.
-const POLL: Duration = Duration::from_millis(100);
-
-fn svc<E: std::fmt::Debug>(service: &'static str, action: &'static str) -> impl Fn(E) -> RunError {
+pub(super) fn svc<E: std::fmt::Debug>(
+    service: &'static str,
+    action: &'static str,
+) -> impl Fn(E) -> RunError {
     move |e| {
         RunError::Service(ServiceError::Iceoryx {
             service: service.into(),
@@ -31,22 +27,27 @@ fn svc<E: std::fmt::Debug>(service: &'static str, action: &'static str) -> impl 
     }
 }
 
-/// Coordinator-side ports of the fluid services.
+/// The coordinator's ports that drive the fluid participant (wrapped into a
+/// [`super::participant::Participant`] once it is started).
+pub struct FluidPorts<S: iceoryx2::service::Service> {
+    /// Its status reports.
+    pub status: StatusPort<S, FluidStatus>,
+    /// Its commands.
+    pub command: Publisher<S, Command, ()>,
+    /// Its wake-up.
+    pub wake: Notifier<S>,
+}
+
+/// Coordinator-side ports of the fluid services that are not the participant's own: the scene,
+/// the field snapshots and the coordinator's wake-up.
 pub struct FluidLink<S: iceoryx2::service::Service> {
     run_id: u64,
     // Keeps the services alive for the whole run.
     _services: FluidServices<S>,
     scene: Publisher<S, [u8], Header>,
-    command: Publisher<S, Command, ()>,
-    status: Subscriber<S, FluidStatus, ()>,
     fields: Subscriber<S, [f64], FieldHeader>,
-    wake_fluid: Notifier<S>,
-    wake_me: Listener<S>,
-    sequence: u64,
-    /// Seconds of silence after which the participant is declared hung.
-    pub stall_timeout: Duration,
-    /// Last step the participant reported (for diagnoses).
-    pub last_step: u64,
+    /// Wakes the coordinator: any participant notifies it after publishing.
+    pub wake_me: Listener<S>,
 }
 
 impl<S: iceoryx2::service::Service> FluidLink<S> {
@@ -55,8 +56,7 @@ impl<S: iceoryx2::service::Service> FluidLink<S> {
         node: &Node<S>,
         run_id: u64,
         scene_len: usize,
-        stall_timeout: Duration,
-    ) -> Result<Self, RunError> {
+    ) -> Result<(Self, FluidPorts<S>), RunError> {
         let services = FluidServices::<S>::new(node, run_id, Side::Create)?;
         let scene = services
             .scene
@@ -79,7 +79,7 @@ impl<S: iceoryx2::service::Service> FluidLink<S> {
             .subscriber_builder()
             .create()
             .map_err(svc("fluid/fields", "create subscriber"))?;
-        let wake_fluid = services
+        let wake = services
             .fluid_wake
             .notifier_builder()
             .default_event_id(EventId::new(EVENT_MESSAGE))
@@ -90,22 +90,30 @@ impl<S: iceoryx2::service::Service> FluidLink<S> {
             .listener_builder()
             .create()
             .map_err(svc("coordinator/wake", "create listener"))?;
-        Ok(FluidLink {
-            run_id,
-            _services: services,
-            scene,
+        let ports = FluidPorts {
+            status: StatusPort::new(run_id, "fluid/status", status),
             command,
-            status,
-            fields,
-            wake_fluid,
-            wake_me,
-            sequence: 0,
-            stall_timeout,
-            last_step: 0,
-        })
+            wake,
+        };
+        Ok((
+            FluidLink {
+                run_id,
+                _services: services,
+                scene,
+                fields,
+                wake_me,
+            },
+            ports,
+        ))
     }
 
-    /// Publishes the scene text (the participant has said hello, so it is subscribed).
+    /// The run id.
+    pub fn run_id(&self) -> u64 {
+        self.run_id
+    }
+
+    /// Publishes the scene text (history 1: participants that subscribed get it); the caller
+    /// wakes the participants.
     pub fn send_scene(&mut self, toml: &str) -> Result<(), RunError> {
         let bytes = toml.as_bytes();
         let mut sample = self
@@ -117,108 +125,7 @@ impl<S: iceoryx2::service::Service> FluidLink<S> {
             .write_from_slice(bytes)
             .send()
             .map_err(svc("scene", "send"))?;
-        self.wake_fluid
-            .notify()
-            .map_err(svc("fluid/wake", "notify"))?;
         Ok(())
-    }
-
-    /// Sends a command; returns its sequence number.
-    pub fn send_command(
-        &mut self,
-        action: Action,
-        target_step: u64,
-        flags: u32,
-    ) -> Result<u64, RunError> {
-        self.sequence += 1;
-        let cmd = Command {
-            header: Header::new(MessageKind::Command, self.run_id, self.last_step),
-            action: action as u32,
-            flags,
-            target_step,
-            sequence: self.sequence,
-        };
-        self.command
-            .send_copy(cmd)
-            .map_err(svc("fluid/command", "send"))?;
-        self.wake_fluid
-            .notify()
-            .map_err(svc("fluid/wake", "notify"))?;
-        Ok(self.sequence)
-    }
-
-    /// Waits for a status in state `want` (answering `sequence`, if given), handling heartbeats
-    /// with `on_heartbeat(step)`. Fails if the participant reports failure, dies, or is silent
-    /// for longer than the stall timeout.
-    pub fn wait_for(
-        &mut self,
-        peer: &mut Peer,
-        want: ParticipantState,
-        sequence: Option<u64>,
-        timeout: Option<Duration>,
-        mut on_heartbeat: impl FnMut(u64),
-    ) -> Result<FluidStatus, RunError> {
-        let mut heard = Instant::now();
-        let limit = timeout.unwrap_or(self.stall_timeout);
-        loop {
-            while let Some(sample) = self
-                .status
-                .receive()
-                .map_err(svc("fluid/status", "receive"))?
-            {
-                let s = *sample.payload();
-                drop(sample);
-                s.header
-                    .check(MessageKind::FluidStatus, self.run_id)
-                    .map_err(|source| RunError::Protocol {
-                        peer: peer.name().to_owned(),
-                        source,
-                    })?;
-                heard = Instant::now();
-                self.last_step = s.header.step;
-                match ParticipantState::from_u32(s.state) {
-                    Some(ParticipantState::Failed) => {
-                        return Err(RunError::PeerFailed {
-                            peer: peer.name().to_owned(),
-                            step: s.header.step,
-                            message: decode_message(&s.message),
-                        });
-                    }
-                    Some(ParticipantState::Running) => on_heartbeat(s.header.step),
-                    Some(state) if state == want && sequence.is_none_or(|q| q == s.sequence) => {
-                        return Ok(s);
-                    }
-                    Some(_) => {}
-                    None => {
-                        return Err(RunError::PeerFailed {
-                            peer: peer.name().to_owned(),
-                            step: s.header.step,
-                            message: format!("sent an unknown state {}", s.state),
-                        });
-                    }
-                }
-            }
-            if let Some(how) = peer.ended() {
-                return Err(RunError::PeerDied {
-                    peer: peer.name().to_owned(),
-                    pid: peer.pid(),
-                    step: self.last_step,
-                    how,
-                });
-            }
-            if heard.elapsed() > limit {
-                peer.kill();
-                return Err(RunError::PeerSilent {
-                    peer: peer.name().to_owned(),
-                    pid: peer.pid(),
-                    seconds: limit.as_secs_f64(),
-                    step: self.last_step,
-                });
-            }
-            self.wake_me
-                .timed_wait(|_| {}, POLL)
-                .map_err(svc("coordinator/wake", "wait"))?;
-        }
     }
 
     /// Takes the field snapshot of `step` (sent before the status that announced it), and

@@ -4,22 +4,30 @@
 //! Step sequence with the fluid participant (see docs/PROTOCOL.md):
 //! hello → scene → ready → (advance to step n → [fields] → advanced)* → stop → stopped.
 
+mod capsule_recorder;
 mod fluid_link;
+mod membrane_link;
+mod participant;
 pub mod peer;
 mod progress;
+mod status_port;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use protocol::messages::{
-    Action, FLAG_SEND_FIELDS, HeaderError, PROTOCOL_VERSION, ParticipantState,
+    Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS, FluidStatus, HeaderError, MembraneStatus,
+    PROTOCOL_VERSION, ParticipantState,
 };
 use protocol::scene::{Derived, Scene, scene_to_toml};
 use protocol::services::{ServiceError, make_node};
 
 use crate::output::{OutputError, ResultsFile, StatusRecord};
+use capsule_recorder::CapsuleRecorder;
 use fluid_link::FluidLink;
+use membrane_link::MembraneLink;
+use participant::{Participant, wait_all};
 use peer::{Peer, find_executable};
 use progress::Progress;
 
@@ -114,8 +122,10 @@ pub struct RunSummary {
     pub steps: u64,
     /// Wall time of the run (after start-up) in seconds.
     pub wall_seconds: f64,
-    /// Seconds the fluid spent stepping.
+    /// Seconds the fluid spent stepping (LBM and IBM, not waiting).
     pub compute_seconds: f64,
+    /// Seconds the membrane spent computing (0 without capsules).
+    pub membrane_seconds: f64,
     /// Fluid nodes.
     pub fluid_nodes: u64,
     /// Last status.
@@ -145,48 +155,74 @@ pub fn new_run_id() -> u64 {
     z ^ (z >> 31)
 }
 
-/// Runs a validated scene.
-pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary, RunError> {
-    if scene.capsules.is_some() {
-        return Err(RunError::Launch {
-            peer: "membrane-proc".into(),
-            detail: "scenes with capsules need the membrane coupling, which is not implemented yet (issue 4); remove [capsules] to run the fluid alone".into(),
-        });
+/// Which participant a launcher starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The lattice Boltzmann fluid.
+    Fluid,
+    /// The capsule membranes.
+    Membrane,
+}
+
+impl Role {
+    fn executable(self) -> (&'static str, &'static str) {
+        match self {
+            Role::Fluid => ("fluid-proc", "CLOGSIM_FLUID_PROC"),
+            Role::Membrane => ("membrane-proc", "CLOGSIM_MEMBRANE_PROC"),
+        }
     }
+}
+
+/// Runs a validated scene: the fluid alone, or (with `[capsules]`) the fluid and the membrane
+/// in lockstep.
+pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary, RunError> {
     let run_id = new_run_id();
+    let threads = opts.threads;
     if opts.in_process {
-        let threads = opts.threads;
-        run_with::<local::Service>(scene, opts, run_id, move || {
-            Ok(Peer::thread("fluid (in-process)", move |cancel| {
-                let o = fluid_proc::participant::ParticipantOptions {
-                    run_id,
-                    threads,
-                    coordinator_pid: None,
-                    startup_timeout: Duration::from_secs(60),
-                    cancel: Some(cancel),
-                };
-                fluid_proc::participant::run_participant::<local::Service>(&o)
-                    .map_err(|e| e.to_string())
-            }))
+        run_with::<local::Service>(scene, opts, run_id, move |role| {
+            let startup_timeout = Duration::from_secs(60);
+            Ok(match role {
+                Role::Fluid => Peer::thread("fluid (in-process)", move |cancel| {
+                    let o = fluid_proc::participant::ParticipantOptions {
+                        run_id,
+                        threads,
+                        coordinator_pid: None,
+                        startup_timeout,
+                        cancel: Some(cancel),
+                    };
+                    fluid_proc::participant::run_participant::<local::Service>(&o)
+                        .map_err(|e| e.to_string())
+                }),
+                Role::Membrane => Peer::thread("membrane (in-process)", move |cancel| {
+                    let o = membrane_proc::participant::ParticipantOptions {
+                        run_id,
+                        threads,
+                        coordinator_pid: None,
+                        startup_timeout,
+                        cancel: Some(cancel),
+                    };
+                    membrane_proc::participant::run_participant::<local::Service>(&o)
+                        .map_err(|e| e.to_string())
+                }),
+            })
         })
     } else {
-        let exe = find_executable("fluid-proc", "CLOGSIM_FLUID_PROC").map_err(|detail| {
-            RunError::Launch {
-                peer: "fluid-proc".into(),
-                detail,
-            }
-        })?;
         let args = vec![
             "--run-id".to_owned(),
             format!("{run_id:016x}"),
             "--threads".to_owned(),
-            opts.threads.to_string(),
+            threads.to_string(),
             "--coordinator-pid".to_owned(),
             std::process::id().to_string(),
         ];
-        run_with::<ipc::Service>(scene, opts, run_id, move || {
-            Peer::spawn("fluid-proc", &exe, &args).map_err(|e| RunError::Launch {
-                peer: "fluid-proc".into(),
+        run_with::<ipc::Service>(scene, opts, run_id, move |role| {
+            let (name, env) = role.executable();
+            let exe = find_executable(name, env).map_err(|detail| RunError::Launch {
+                peer: name.into(),
+                detail,
+            })?;
+            Peer::spawn(name, &exe, &args).map_err(|e| RunError::Launch {
+                peer: name.into(),
                 detail: format!("{}: {e}", exe.display()),
             })
         })
@@ -197,7 +233,7 @@ fn run_with<S: iceoryx2::service::Service>(
     scene: &Scene,
     opts: &RunOptions,
     run_id: u64,
-    launch: impl FnOnce() -> Result<Peer, RunError>,
+    launch: impl Fn(Role) -> Result<Peer, RunError>,
 ) -> Result<RunSummary, RunError> {
     let toml = scene_to_toml(scene);
     std::fs::create_dir_all(&opts.out_dir).map_err(|source| OutputError::Io {
@@ -238,29 +274,142 @@ fn run_with<S: iceoryx2::service::Service>(
     outcome
 }
 
+type FluidParticipant<S> = Participant<S, FluidStatus>;
+type MembraneParticipant<S> = Participant<S, MembraneStatus>;
+
+/// Waits for the expected status of the fluid and (if any) the membrane.
+fn wait_both<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    wake: &iceoryx2::port::listener::Listener<S>,
+    limit: Duration,
+    on_heartbeat: impl FnMut(u64),
+) -> Result<(), RunError> {
+    match membrane {
+        Some(m) => wait_all(&mut [fluid, m], wake, limit, on_heartbeat),
+        None => wait_all(&mut [fluid], wake, limit, on_heartbeat),
+    }
+}
+
+/// After a failure: asks every participant still running to stop, waits a little for it to go,
+/// and kills what is left, so that no process outlives the run.
+fn shut_down<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+) {
+    let _ = fluid.send(Action::Stop, 0, 0);
+    if let Some(m) = membrane.as_mut() {
+        let _ = m.send(Action::Stop, 0, 0);
+    }
+    let grace = Duration::from_secs(5);
+    let how = fluid.peer.finish(grace);
+    tracing::info!("{} {how}", fluid.peer.name());
+    if let Some(m) = membrane.as_mut() {
+        let how = m.peer.finish(grace);
+        tracing::info!("{} {how}", m.peer.name());
+    }
+}
+
 fn supervise<S: iceoryx2::service::Service>(
     scene: &Scene,
     opts: &RunOptions,
     run_id: u64,
     toml: &str,
     results: &mut ResultsFile,
-    launch: impl FnOnce() -> Result<Peer, RunError>,
+    launch: impl Fn(Role) -> Result<Peer, RunError>,
 ) -> Result<RunSummary, RunError> {
     let node = make_node::<S>(&format!("clogsim-{run_id:016x}"))?;
-    let stall = Duration::from_secs_f64(scene.run.stall_timeout_s);
-    let mut link = FluidLink::<S>::create(&node, run_id, toml.len(), stall)?;
-    let mut peer = launch()?;
+    // Stale services of crashed runs on this machine are cleaned up before creating ours.
+    node.try_cleanup_dead_nodes();
+    let (mut link, fluid_ports) = FluidLink::<S>::create(&node, run_id, toml.len())?;
+    let membrane_link = match scene.capsules {
+        Some(_) => Some(MembraneLink::<S>::create(&node, run_id)?),
+        None => None,
+    };
+    let fluid_peer = launch(Role::Fluid)?;
     tracing::info!(
         run_id = format!("{run_id:016x}"),
-        pid = peer.pid(),
+        pid = fluid_peer.pid(),
         "started {}",
-        peer.name()
+        fluid_peer.name()
     );
-    let startup = Some(Duration::from_secs_f64(scene.run.stall_timeout_s.max(30.0)));
-    link.wait_for(&mut peer, ParticipantState::Hello, None, startup, |_| {})?;
+    let mut fluid = Participant::new(
+        fluid_peer,
+        fluid_ports.status,
+        fluid_ports.command,
+        fluid_ports.wake,
+        run_id,
+    );
+    let (mut membrane_link, mut membrane) = match membrane_link {
+        Some((l, ports)) => {
+            let peer = match launch(Role::Membrane) {
+                Ok(p) => p,
+                Err(e) => {
+                    shut_down(&mut fluid, &mut None);
+                    return Err(e);
+                }
+            };
+            tracing::info!(pid = peer.pid(), "started {}", peer.name());
+            let m = Participant::new(peer, ports.status, ports.command, ports.wake, run_id);
+            (Some(l), Some(m))
+        }
+        None => (None, None),
+    };
+    let outcome = drive(
+        scene,
+        opts,
+        toml,
+        results,
+        &mut link,
+        &mut fluid,
+        &mut membrane_link,
+        &mut membrane,
+    );
+    match outcome {
+        Ok(summary) => {
+            node.try_cleanup_dead_nodes();
+            Ok(summary)
+        }
+        Err(e) => {
+            shut_down(&mut fluid, &mut membrane);
+            node.try_cleanup_dead_nodes();
+            Err(e)
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn drive<S: iceoryx2::service::Service>(
+    scene: &Scene,
+    opts: &RunOptions,
+    toml: &str,
+    results: &mut ResultsFile,
+    link: &mut FluidLink<S>,
+    fluid: &mut FluidParticipant<S>,
+    membrane_link: &mut Option<MembraneLink<S>>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+) -> Result<RunSummary, RunError> {
+    let run_id = link.run_id();
+    let stall = Duration::from_secs_f64(scene.run.stall_timeout_s);
+    let startup = Duration::from_secs_f64(scene.run.stall_timeout_s.max(30.0));
+    fluid.expect(ParticipantState::Hello, None);
+    if let Some(m) = membrane.as_mut() {
+        m.expect(ParticipantState::Hello, None);
+    }
+    wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
     link.send_scene(toml)?;
-    let ready = link.wait_for(&mut peer, ParticipantState::Ready, None, startup, |_| {})?;
-    let fluid_nodes = ready.fluid_nodes;
+    fluid.expect(ParticipantState::Ready, None);
+    fluid.wake()?;
+    if let Some(m) = membrane.as_mut() {
+        m.expect(ParticipantState::Ready, None);
+        m.wake()?;
+    }
+    wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
+    let fluid_nodes = fluid.got.map_or(0, |s| s.fluid_nodes);
+    let mut capsules = match membrane_link.as_mut() {
+        Some(l) => Some(CapsuleRecorder::new(l.take_topology()?, scene, results)?),
+        None => None,
+    };
 
     let run = &scene.run;
     let total = run.steps;
@@ -272,28 +421,46 @@ fn supervise<S: iceoryx2::service::Service>(
     let mut fields_at: Option<u64> = None;
     let mut last: StatusRecord;
     let reason;
+    if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
+        // The initial shapes: ask for a snapshot of step 0 (an advance to the current step).
+        membrane
+            .as_mut()
+            .ok_or_else(|| RunError::Missing {
+                what: "the membrane participant".into(),
+            })?
+            .send(Action::Advance, 0, FLAG_SEND_CAPSULES)?;
+        fluid.send(Action::Advance, 0, 0)?;
+        wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+        let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
+        l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
+    }
     loop {
         let next_status = (step / run.status_interval + 1) * run.status_interval;
         let next_field = step
             .checked_div(run.field_interval)
             .map_or(u64::MAX, |k| (k + 1) * run.field_interval);
-        let target = next_status.min(next_field).min(total);
+        let next_mesh = step
+            .checked_div(run.mesh_interval)
+            .map_or(u64::MAX, |k| (k + 1) * run.mesh_interval);
+        let target = next_status.min(next_field).min(next_mesh).min(total);
         let periodic_fields = run.field_interval > 0 && target % run.field_interval == 0;
         let want_fields = periodic_fields || (target == total && run.final_fields);
-        let seq = link.send_command(
+        let want_mesh =
+            (run.mesh_interval > 0 && target % run.mesh_interval == 0) || target == total;
+        fluid.send(
             Action::Advance,
             target,
             if want_fields { FLAG_SEND_FIELDS } else { 0 },
         )?;
-        let s = link.wait_for(
-            &mut peer,
-            ParticipantState::Advanced,
-            Some(seq),
-            None,
-            |hb| {
-                progress.update(hb, || "computing".into());
-            },
-        )?;
+        if let Some(m) = membrane.as_mut() {
+            m.send(Action::Advance, target, FLAG_SEND_CAPSULES)?;
+        }
+        wait_both(fluid, membrane, &link.wake_me, stall, |hb| {
+            progress.update(hb, || "computing".into());
+        })?;
+        let s = fluid.got.ok_or_else(|| RunError::Missing {
+            what: "the fluid's status".into(),
+        })?;
         step = s.header.step;
         compute_seconds += s.compute_seconds;
         if want_fields {
@@ -301,6 +468,29 @@ fn supervise<S: iceoryx2::service::Service>(
                 Ok(results.write_fields(step, dims, values)?)
             })?;
             fields_at = Some(step);
+        }
+        let mut health = String::new();
+        if let (Some(c), Some(l), Some(m)) =
+            (capsules.as_mut(), membrane_link.as_mut(), membrane.as_ref())
+        {
+            let ms = m.got.ok_or_else(|| RunError::Missing {
+                what: "the membrane's status".into(),
+            })?;
+            if ms.header.step != step {
+                return Err(RunError::Missing {
+                    what: format!(
+                        "lockstep: the fluid reached step {step}, the membrane step {}",
+                        ms.header.step
+                    ),
+                });
+            }
+            let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
+            l.take_capsules(step, n, npc, |x, u| c.record(step, x, u, want_mesh))?;
+            c.note_status(&ms);
+            health = format!(
+                "  ΔV/V₀ ≤ {:.1e}  gap ≥ {:.2}",
+                ms.max_volume_drift, ms.min_gap
+            );
         }
         let record = StatusRecord {
             step,
@@ -313,7 +503,7 @@ fn supervise<S: iceoryx2::service::Service>(
         last = record;
         progress.update(step, || {
             format!(
-                "Q = {:.4e}  max|u| = {:.3e}",
+                "Q = {:.4e}  max|u| = {:.3e}{health}",
                 record.flow_rate, record.max_speed
             )
         });
@@ -323,6 +513,7 @@ fn supervise<S: iceoryx2::service::Service>(
         }
         if let (Some(tol), Some(p)) = (run.steady_tolerance, previous)
             && record.step > p.step
+            && capsules.is_none()
         {
             let change = (record.flow_rate - p.flow_rate).abs()
                 / (record.flow_rate.abs().max(1e-300) * (record.step - p.step) as f64);
@@ -332,14 +523,8 @@ fn supervise<S: iceoryx2::service::Service>(
                 );
                 if run.final_fields && fields_at != Some(step) {
                     // Zero further steps: the participant re-publishes the fields of this step.
-                    let seq = link.send_command(Action::Advance, step, FLAG_SEND_FIELDS)?;
-                    link.wait_for(
-                        &mut peer,
-                        ParticipantState::Advanced,
-                        Some(seq),
-                        None,
-                        |_| {},
-                    )?;
+                    fluid.send(Action::Advance, step, FLAG_SEND_FIELDS)?;
+                    wait_both(fluid, &mut None, &link.wake_me, stall, |_| {})?;
                     link.take_fields(step, |dims, values| {
                         Ok(results.write_fields(step, dims, values)?)
                     })?;
@@ -351,22 +536,34 @@ fn supervise<S: iceoryx2::service::Service>(
     }
     progress.finish();
     let wall_seconds = started.elapsed().as_secs_f64();
-    link.send_command(Action::Stop, step, 0)?;
-    link.wait_for(
-        &mut peer,
-        ParticipantState::Stopped,
-        None,
-        Some(Duration::from_secs(10)),
+    fluid.send(Action::Stop, step, 0)?;
+    if let Some(m) = membrane.as_mut() {
+        m.send(Action::Stop, step, 0)?;
+    }
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        Duration::from_secs(10),
         |_| {},
     )?;
-    let how = peer.finish(Duration::from_secs(10));
-    tracing::info!("{} {how}", peer.name());
-    node.try_cleanup_dead_nodes();
+    let grace = Duration::from_secs(10);
+    let how = fluid.peer.finish(grace);
+    tracing::info!("{} {how}", fluid.peer.name());
+    let mut membrane_seconds = 0.0;
+    if let Some(m) = membrane.as_mut() {
+        let how = m.peer.finish(grace);
+        tracing::info!("{} {how}", m.peer.name());
+    }
+    if let Some(c) = &capsules {
+        membrane_seconds = c.compute_seconds;
+    }
     Ok(RunSummary {
         run_id,
         steps: step,
         wall_seconds,
         compute_seconds,
+        membrane_seconds,
         fluid_nodes,
         last,
         reason,

@@ -1,0 +1,696 @@
+//! Capsule output in `DIR/results.h5` and its XDMF sidecar `DIR/capsules.xmf`.
+//!
+//! Layout, all in lattice units (lengths in lattice spacings Δx, time in lattice time steps,
+//! velocities in Δx per time step, angles in radians):
+//!
+//! - group `/capsules`, attributes `count` N (u64), `nodes_per_capsule` n (u64),
+//!   `triangles_per_capsule` T (u64), `reference_volume` V₀ (f64, Δx³), `reference_area` A₀
+//!   (f64, Δx²), `units` (string);
+//! - `/capsules/triangles` (N·T × 3, u32): the triangles of all capsules as indices into the
+//!   concatenated node array (capsule k's nodes are k·n … (k+1)·n − 1, so its triangles are the
+//!   one-capsule triangles offset by k·n), counter-clockwise seen from outside;
+//! - `/capsules/capsule_id` (N·n, u32): the capsule each node belongs to (for colouring);
+//! - `/capsules/mesh/SSSSSSSSSS` (N·n × 3, f64): node positions X_i of every capsule at lattice
+//!   step SSSSSSSSSS (10 digits), attributes `step` (u64) and `time` (f64);
+//! - `/capsules/series/`: resizable datasets, one row per [`CapsuleOutput::append_observables`]
+//!   call (S rows): `step` (S, u64), `time` (S, f64), `centroid` (S × N × 3, Δx), `velocity`
+//!   (S × N × 3, Δx/step), `semi_axes` (S × N × 3, Δx, equivalent ellipsoid, descending),
+//!   `taylor_deformation` D (S × N), `inclination` θ (S × N, rad), `volume_drift` (V − V₀)/V₀
+//!   (S × N), `area_drift` (A − A₀)/A₀ (S × N). See
+//!   [`membrane_proc::observables`] for the definitions. A capsule marked absent
+//!   ([`CapsuleObservables::absent`]) has NaN in its row.
+//!
+//! The file is flushed after every write. Within one append the per-capsule datasets are grown
+//! first and `time`, then `step` last: if the run dies in between, `step` is the shortest
+//! dataset, and readers ([`read_capsule_series`]) keep the rows every dataset holds.
+//!
+//! `capsules.xmf` (rewritten atomically after each mesh) is a temporal collection of uniform
+//! grids, one per mesh, with `Triangle` topology (`results.h5:/capsules/triangles`), `XYZ`
+//! geometry (`results.h5:/capsules/mesh/SSSSSSSSSS`), `<Time Value>` = the mesh's time and a
+//! node-centred scalar attribute `capsule` (`results.h5:/capsules/capsule_id`), so that
+//! ParaView (VTK's XDMF reader) shows the capsules, coloured by capsule, over time.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use hdf5::{Dataset, File, Group};
+use membrane_proc::observables::CapsuleObservables;
+
+use super::results_file::{H5_NAME, SERIES_CHUNK, write_str_attr};
+use super::{OutputError, ResultsFile};
+
+/// File name of the capsule XDMF sidecar, next to `results.h5`.
+pub const CAPSULES_XMF_NAME: &str = "capsules.xmf";
+
+/// Target size (bytes) of one chunk of the per-capsule series datasets.
+const CHUNK_BYTES: usize = 64 * 1024;
+
+/// The fixed shape of the capsule output: N identical capsules sharing one mesh.
+#[derive(Debug, Clone, Copy)]
+pub struct CapsuleLayout<'a> {
+    /// N: number of capsules (fixed for the run).
+    pub count: usize,
+    /// n: nodes per capsule.
+    pub nodes_per_capsule: usize,
+    /// One capsule's triangles: node indices 0 … n − 1, counter-clockwise seen from outside.
+    pub triangles: &'a [[u32; 3]],
+    /// V₀: reference (stress-free) volume of one capsule (Δx³).
+    pub reference_volume: f64,
+    /// A₀: reference membrane area of one capsule (Δx²).
+    pub reference_area: f64,
+}
+
+/// The resizable datasets of `/capsules/series`.
+#[derive(Debug)]
+struct SeriesSets {
+    /// `step` (S, u64): lattice time step of each row.
+    step: Dataset,
+    /// `time` (S, f64): time of each row (lattice time steps).
+    time: Dataset,
+    /// `centroid` (S × N × 3): volume centroid c (Δx).
+    centroid: Dataset,
+    /// `velocity` (S × N × 3): mean node velocity ū (Δx per step).
+    velocity: Dataset,
+    /// `semi_axes` (S × N × 3): equivalent-ellipsoid semi-axes, descending (Δx).
+    semi_axes: Dataset,
+    /// `taylor_deformation` (S × N): D = (L − B)/(L + B).
+    taylor_deformation: Dataset,
+    /// `inclination` (S × N): θ (rad).
+    inclination: Dataset,
+    /// `volume_drift` (S × N): (V − V₀)/V₀.
+    volume_drift: Dataset,
+    /// `area_drift` (S × N): (A − A₀)/A₀.
+    area_drift: Dataset,
+}
+
+/// Writer of the capsule output of one run: meshes and per-capsule observables in
+/// `results.h5` (layout in the [module docs](self)), and the sidecar `capsules.xmf`.
+///
+/// Holds its own handle to the HDF5 file (the file stays open until both this and the
+/// [`ResultsFile`] are dropped). Write from the thread that writes the [`ResultsFile`].
+#[derive(Debug)]
+pub struct CapsuleOutput {
+    /// The HDF5 file, open for writing.
+    file: File,
+    /// Path of `results.h5`.
+    path: PathBuf,
+    /// Path of `capsules.xmf`.
+    xmf_path: PathBuf,
+    /// N.
+    count: usize,
+    /// n.
+    nodes_per_capsule: usize,
+    /// N·T: triangles of all capsules.
+    total_triangles: usize,
+    /// `/capsules/mesh`.
+    mesh: Group,
+    /// `/capsules/series/*`.
+    series: SeriesSets,
+    /// Rows appended to the series so far.
+    records: usize,
+    /// (step, time) of the meshes written so far, in writing order.
+    meshes: Vec<(u64, f64)>,
+    /// Per-capsule vectors of one row (N), reused.
+    row3: Vec<[f64; 3]>,
+    /// Per-capsule scalars of one row (N), reused.
+    row1: Vec<f64>,
+}
+
+impl ResultsFile {
+    /// Creates the capsule output of this results file: see [`CapsuleOutput::create`].
+    pub fn capsule_output(&self, layout: &CapsuleLayout<'_>) -> Result<CapsuleOutput, OutputError> {
+        CapsuleOutput::create(self, layout)
+    }
+}
+
+impl CapsuleOutput {
+    /// Creates `/capsules` in `results` with its attributes, `/capsules/triangles`,
+    /// `/capsules/capsule_id`, the empty `/capsules/mesh` group and the empty resizable
+    /// `/capsules/series/*` datasets, and flushes.
+    ///
+    /// Errors ([`OutputError::Invalid`]): no capsules, no nodes, no triangles, a triangle naming a
+    /// node ≥ n, more than 2³² nodes in all (indices are u32), V₀ or A₀ not finite and > 0, or
+    /// `/capsules` already present.
+    pub fn create(
+        results: &ResultsFile,
+        layout: &CapsuleLayout<'_>,
+    ) -> Result<CapsuleOutput, OutputError> {
+        let path = results.path.clone();
+        let file = results.file.clone();
+        let invalid = |what: String| OutputError::invalid(&path, what);
+        let &CapsuleLayout {
+            count,
+            nodes_per_capsule: n,
+            triangles,
+            reference_volume,
+            reference_area,
+        } = layout;
+        if count == 0 || n == 0 || triangles.is_empty() {
+            return Err(invalid(format!(
+                "capsule output needs capsules, nodes and triangles: {count} capsules, {n} nodes and {} triangles per capsule",
+                triangles.len()
+            )));
+        }
+        if let Some((k, t)) = triangles
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|&v| v as usize >= n))
+        {
+            return Err(invalid(format!(
+                "capsule triangle {k} = {t:?} names a node beyond the {n} nodes per capsule"
+            )));
+        }
+        let total_nodes = count
+            .checked_mul(n)
+            .filter(|&t| t as u64 <= 1u64 << 32)
+            .ok_or_else(|| {
+                invalid(format!(
+                    "{count} capsules × {n} nodes exceed the 2³² nodes u32 indices can name"
+                ))
+            })?;
+        let total_triangles = count.checked_mul(triangles.len()).ok_or_else(|| {
+            invalid(format!(
+                "{count} capsules × {} triangles overflow",
+                triangles.len()
+            ))
+        })?;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !positive(reference_volume) || !positive(reference_area) {
+            return Err(invalid(format!(
+                "capsule reference volume {reference_volume} and area {reference_area} must be finite and > 0"
+            )));
+        }
+        if file.link_exists("capsules") {
+            return Err(invalid("/capsules already written".to_owned()));
+        }
+
+        let err = OutputError::hdf5;
+        let group = file
+            .create_group("capsules")
+            .map_err(err(&path, "creating group /capsules"))?;
+        for (name, value) in [
+            ("count", count as u64),
+            ("nodes_per_capsule", n as u64),
+            ("triangles_per_capsule", triangles.len() as u64),
+        ] {
+            scalar_attr(&group, &path, name, value)?;
+        }
+        scalar_attr(&group, &path, "reference_volume", reference_volume)?;
+        scalar_attr(&group, &path, "reference_area", reference_area)?;
+        write_str_attr(
+            &group,
+            &path,
+            "units",
+            "lattice units: lengths in lattice spacings, time in lattice time steps, \
+             velocities in lattice spacings per time step, angles in radians",
+        )?;
+
+        let mut all_triangles = Vec::with_capacity(3 * total_triangles);
+        for k in 0..count {
+            // Fits: k·n + v < N·n ≤ 2³².
+            let offset = (k * n) as u32;
+            for t in triangles {
+                all_triangles.extend(t.iter().map(|&v| offset + v));
+            }
+        }
+        group
+            .new_dataset::<u32>()
+            .shape([total_triangles, 3])
+            .create("triangles")
+            .and_then(|d| d.as_writer().write_raw(all_triangles.as_slice()))
+            .map_err(err(&path, "writing /capsules/triangles"))?;
+        let ids: Vec<u32> = (0..total_nodes).map(|i| (i / n) as u32).collect();
+        group
+            .new_dataset::<u32>()
+            .shape([total_nodes])
+            .create("capsule_id")
+            .and_then(|d| d.as_writer().write_raw(ids.as_slice()))
+            .map_err(err(&path, "writing /capsules/capsule_id"))?;
+        let mesh = group
+            .create_group("mesh")
+            .map_err(err(&path, "creating group /capsules/mesh"))?;
+
+        let series_group = group
+            .create_group("series")
+            .map_err(err(&path, "creating group /capsules/series"))?;
+        let rows3 = (CHUNK_BYTES / (24 * count)).clamp(1, SERIES_CHUNK);
+        let rows1 = (CHUNK_BYTES / (8 * count)).clamp(1, SERIES_CHUNK);
+        let new3 = |name: &str| -> Result<Dataset, OutputError> {
+            series_group
+                .new_dataset::<f64>()
+                .shape((0.., count, 3))
+                .chunk((rows3, count, 3))
+                .create(name)
+                .map_err(err(&path, &format!("creating /capsules/series/{name}")))
+        };
+        let new1 = |name: &str| -> Result<Dataset, OutputError> {
+            series_group
+                .new_dataset::<f64>()
+                .shape((0.., count))
+                .chunk((rows1, count))
+                .create(name)
+                .map_err(err(&path, &format!("creating /capsules/series/{name}")))
+        };
+        let series = SeriesSets {
+            step: series_group
+                .new_dataset::<u64>()
+                .shape((0..,))
+                .chunk(SERIES_CHUNK)
+                .create("step")
+                .map_err(err(&path, "creating /capsules/series/step"))?,
+            time: series_group
+                .new_dataset::<f64>()
+                .shape((0..,))
+                .chunk(SERIES_CHUNK)
+                .create("time")
+                .map_err(err(&path, "creating /capsules/series/time"))?,
+            centroid: new3("centroid")?,
+            velocity: new3("velocity")?,
+            semi_axes: new3("semi_axes")?,
+            taylor_deformation: new1("taylor_deformation")?,
+            inclination: new1("inclination")?,
+            volume_drift: new1("volume_drift")?,
+            area_drift: new1("area_drift")?,
+        };
+
+        let output = CapsuleOutput {
+            file,
+            xmf_path: path.with_file_name(CAPSULES_XMF_NAME),
+            path,
+            count,
+            nodes_per_capsule: n,
+            total_triangles,
+            mesh,
+            series,
+            records: 0,
+            meshes: Vec::new(),
+            row3: vec![[0.0; 3]; count],
+            row1: vec![0.0; count],
+        };
+        output.flush()?;
+        Ok(output)
+    }
+
+    /// Writes the node positions of all capsules at lattice step `step` and time `time`
+    /// (lattice time steps) as `/capsules/mesh/<step:010>` (N·n × 3, Δx, capsule after capsule)
+    /// with attributes `step` and `time`, flushes, then rewrites `capsules.xmf` listing every mesh
+    /// written so far (the sidecar never names data that is not on disk).
+    ///
+    /// Errors ([`OutputError::Invalid`]): `positions.len()` ≠ N·n, a non-finite `time`, or a
+    /// mesh of this step already written.
+    pub fn write_mesh(
+        &mut self,
+        step: u64,
+        time: f64,
+        positions: &[[f64; 3]],
+    ) -> Result<(), OutputError> {
+        let path = &self.path;
+        let expected = self.count * self.nodes_per_capsule;
+        if positions.len() != expected {
+            return Err(OutputError::invalid(
+                path,
+                format!(
+                    "capsule mesh of step {step}: {} node positions given, {} capsules × {} nodes need {expected}",
+                    positions.len(),
+                    self.count,
+                    self.nodes_per_capsule
+                ),
+            ));
+        }
+        if !time.is_finite() {
+            return Err(OutputError::invalid(
+                path,
+                format!("capsule mesh of step {step}: time {time} is not finite"),
+            ));
+        }
+        let name = mesh_name(step);
+        if self.mesh.link_exists(&name) {
+            return Err(OutputError::invalid(
+                path,
+                format!("/capsules/mesh/{name} already written"),
+            ));
+        }
+        let what = format!("writing /capsules/mesh/{name}");
+        let err = OutputError::hdf5;
+        let ds = self
+            .mesh
+            .new_dataset::<f64>()
+            .shape([expected, 3])
+            .create(name.as_str())
+            .map_err(err(path, &what))?;
+        ds.as_writer()
+            .write_raw(positions.as_flattened())
+            .map_err(err(path, &what))?;
+        scalar_attr(&ds, path, "step", step)?;
+        scalar_attr(&ds, path, "time", time)?;
+        self.flush()?;
+        self.meshes.push((step, time));
+        let h5_name = self
+            .path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or(H5_NAME);
+        let text = xdmf_text(
+            h5_name,
+            self.count * self.nodes_per_capsule,
+            self.total_triangles,
+            &self.meshes,
+        );
+        write_atomically(&self.xmf_path, &text)
+    }
+
+    /// Appends one row — lattice step `step`, time `time` (lattice time steps) and the
+    /// observables of every capsule, in capsule order — to `/capsules/series/*`, then flushes.
+    /// Absent capsules are written as given ([`CapsuleObservables::absent`]: NaN).
+    ///
+    /// Error ([`OutputError::Invalid`]): `observables.len()` ≠ N.
+    pub fn append_observables(
+        &mut self,
+        step: u64,
+        time: f64,
+        observables: &[CapsuleObservables],
+    ) -> Result<(), OutputError> {
+        if observables.len() != self.count {
+            return Err(OutputError::invalid(
+                &self.path,
+                format!(
+                    "capsule observables of step {step}: {} given for {} capsules",
+                    observables.len(),
+                    self.count
+                ),
+            ));
+        }
+        let s = self.records;
+        let path = &self.path;
+        let sets = &self.series;
+        let vectors: [(&Dataset, &str, fn(&CapsuleObservables) -> [f64; 3]); 3] = [
+            (&sets.centroid, "centroid", |o| o.centroid),
+            (&sets.velocity, "velocity", |o| o.velocity),
+            (&sets.semi_axes, "semi_axes", |o| o.semi_axes),
+        ];
+        for (ds, name, get) in vectors {
+            for (slot, o) in self.row3.iter_mut().zip(observables) {
+                *slot = get(o);
+            }
+            ds.resize((s + 1, self.count, 3))
+                .and_then(|()| {
+                    ds.as_writer()
+                        // T = f64: the rows are an N × 3 view, not N elements of type [f64; 3].
+                        .write_slice::<_, f64, _, _>(self.row3.as_slice(), (s, .., ..))
+                })
+                .map_err(OutputError::hdf5(
+                    path,
+                    &format!("appending to /capsules/series/{name}"),
+                ))?;
+        }
+        let scalars: [(&Dataset, &str, fn(&CapsuleObservables) -> f64); 4] = [
+            (&sets.taylor_deformation, "taylor_deformation", |o| {
+                o.taylor_deformation
+            }),
+            (&sets.inclination, "inclination", |o| o.inclination),
+            (&sets.volume_drift, "volume_drift", |o| o.volume_drift),
+            (&sets.area_drift, "area_drift", |o| o.area_drift),
+        ];
+        for (ds, name, get) in scalars {
+            for (slot, o) in self.row1.iter_mut().zip(observables) {
+                *slot = get(o);
+            }
+            ds.resize((s + 1, self.count))
+                .and_then(|()| ds.as_writer().write_slice(self.row1.as_slice(), (s, ..)))
+                .map_err(OutputError::hdf5(
+                    path,
+                    &format!("appending to /capsules/series/{name}"),
+                ))?;
+        }
+        append1(
+            &sets.time,
+            path,
+            "appending to /capsules/series/time",
+            s,
+            time,
+        )?;
+        append1(
+            &sets.step,
+            path,
+            "appending to /capsules/series/step",
+            s,
+            step,
+        )?;
+        self.records = s + 1;
+        self.flush()
+    }
+
+    /// N: number of capsules.
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// n: nodes per capsule.
+    pub fn nodes_per_capsule(&self) -> usize {
+        self.nodes_per_capsule
+    }
+
+    /// Rows appended to `/capsules/series` so far.
+    pub fn records(&self) -> usize {
+        self.records
+    }
+
+    /// (step, time) of the meshes written so far, in writing order.
+    pub fn meshes(&self) -> &[(u64, f64)] {
+        &self.meshes
+    }
+
+    /// Path of the sidecar `capsules.xmf`.
+    pub fn xmf_path(&self) -> &Path {
+        &self.xmf_path
+    }
+
+    /// Flushes the HDF5 file to the storage medium.
+    fn flush(&self) -> Result<(), OutputError> {
+        self.file
+            .flush()
+            .map_err(OutputError::hdf5(&self.path, "flushing"))
+    }
+}
+
+/// The per-capsule time series read back from `/capsules/series` (lattice units, see the
+/// [module docs](self)); `centroid[s][k]` is capsule k in row s.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CapsuleSeries {
+    /// N: number of capsules.
+    pub count: usize,
+    /// Lattice step of each row.
+    pub step: Vec<u64>,
+    /// Time of each row (lattice time steps).
+    pub time: Vec<f64>,
+    /// Volume centroid c (Δx).
+    pub centroid: Vec<Vec<[f64; 3]>>,
+    /// Mean node velocity ū (Δx per step).
+    pub velocity: Vec<Vec<[f64; 3]>>,
+    /// Equivalent-ellipsoid semi-axes, descending (Δx).
+    pub semi_axes: Vec<Vec<[f64; 3]>>,
+    /// Taylor deformation D.
+    pub taylor_deformation: Vec<Vec<f64>>,
+    /// Inclination θ (rad).
+    pub inclination: Vec<Vec<f64>>,
+    /// (V − V₀)/V₀.
+    pub volume_drift: Vec<Vec<f64>>,
+    /// (A − A₀)/A₀.
+    pub area_drift: Vec<Vec<f64>>,
+}
+
+/// Reads the capsule time series back from a results file written with [`CapsuleOutput`].
+///
+/// If the datasets differ in length (a run killed during an append), the rows all of them hold
+/// are returned.
+pub fn read_capsule_series(path: &Path) -> Result<CapsuleSeries, OutputError> {
+    let file = File::open(path).map_err(OutputError::hdf5(path, "opening for reading"))?;
+    let count: u64 = file
+        .group("capsules")
+        .and_then(|g| g.attr("count"))
+        .and_then(|a| a.read_scalar())
+        .map_err(OutputError::hdf5(path, "reading /capsules count"))?;
+    let count = usize::try_from(count)
+        .ok()
+        .filter(|&c| c > 0)
+        .ok_or_else(|| OutputError::invalid(path, format!("/capsules count {count}")))?;
+    let read = |name: &str| {
+        file.dataset(&format!("capsules/series/{name}"))
+            .and_then(|d| d.read_raw::<f64>())
+            .map_err(OutputError::hdf5(
+                path,
+                &format!("reading /capsules/series/{name}"),
+            ))
+    };
+    let step = file
+        .dataset("capsules/series/step")
+        .and_then(|d| d.read_raw::<u64>())
+        .map_err(OutputError::hdf5(path, "reading /capsules/series/step"))?;
+    let time = read("time")?;
+    let vectors = ["centroid", "velocity", "semi_axes"].map(|n| (n, read(n)));
+    let scalars = [
+        "taylor_deformation",
+        "inclination",
+        "volume_drift",
+        "area_drift",
+    ]
+    .map(|n| (n, read(n)));
+    let mut rows = step.len().min(time.len());
+    for (_, v) in &vectors {
+        rows = rows.min(v.as_ref().map_or(0, |v| v.len() / (3 * count)));
+    }
+    for (_, v) in &scalars {
+        rows = rows.min(v.as_ref().map_or(0, |v| v.len() / count));
+    }
+    let [centroid, velocity, semi_axes] = vectors.map(|(_, v)| {
+        v.map(|v| {
+            v.chunks_exact(3 * count)
+                .take(rows)
+                .map(|row| {
+                    row.chunks_exact(3)
+                        .map(|c| [c[0], c[1], c[2]])
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>()
+        })
+    });
+    let [taylor_deformation, inclination, volume_drift, area_drift] = scalars.map(|(_, v)| {
+        v.map(|v| {
+            v.chunks_exact(count)
+                .take(rows)
+                .map(<[f64]>::to_vec)
+                .collect::<Vec<_>>()
+        })
+    });
+    Ok(CapsuleSeries {
+        count,
+        step: step[..rows].to_vec(),
+        time: time[..rows].to_vec(),
+        centroid: centroid?,
+        velocity: velocity?,
+        semi_axes: semi_axes?,
+        taylor_deformation: taylor_deformation?,
+        inclination: inclination?,
+        volume_drift: volume_drift?,
+        area_drift: area_drift?,
+    })
+}
+
+/// Dataset name of the mesh of `step`: the step in 10 digits.
+fn mesh_name(step: u64) -> String {
+    format!("{step:010}")
+}
+
+/// Writes the scalar attribute `name` = `value` on `loc` (a new attribute).
+fn scalar_attr<T: hdf5::H5Type>(
+    loc: &hdf5::Location,
+    path: &Path,
+    name: &str,
+    value: T,
+) -> Result<(), OutputError> {
+    loc.new_attr::<T>()
+        .shape(())
+        .create(name)
+        .and_then(|a| a.as_writer().write_scalar(&value))
+        .map_err(OutputError::hdf5(
+            path,
+            &format!("writing attribute {name:?}"),
+        ))
+}
+
+/// Grows the 1-D dataset `ds` from `n` to `n + 1` elements and stores `value` at index `n`.
+fn append1<T: hdf5::H5Type>(
+    ds: &Dataset,
+    path: &Path,
+    what: &str,
+    n: usize,
+    value: T,
+) -> Result<(), OutputError> {
+    ds.resize(n + 1)
+        .and_then(|()| ds.as_writer().write_slice(&[value][..], n..n + 1))
+        .map_err(OutputError::hdf5(path, what))
+}
+
+/// The XDMF 3 document for the capsule `meshes` ((step, time) pairs) stored in `h5_name`: a
+/// temporal collection of uniform grids, `total_triangles` triangles over `total_nodes` nodes.
+fn xdmf_text(
+    h5_name: &str,
+    total_nodes: usize,
+    total_triangles: usize,
+    meshes: &[(u64, f64)],
+) -> String {
+    let h5 = escape(h5_name);
+    let mut s = String::from(concat!(
+        "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n",
+        "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n",
+        "<Xdmf xmlns:xi=\"http://www.w3.org/2001/XInclude\" Version=\"3.0\">\n",
+        "  <Domain>\n",
+        "    <Grid Name=\"capsules\" GridType=\"Collection\" CollectionType=\"Temporal\">\n",
+    ));
+    for &(step, time) in meshes {
+        let name = mesh_name(step);
+        s.push_str(&format!(
+            r#"      <Grid Name="capsules_{name}" GridType="Uniform">
+        <Time Value="{time}"/>
+        <Topology TopologyType="Triangle" NumberOfElements="{total_triangles}">
+          <DataItem Dimensions="{total_triangles} 3" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/triangles</DataItem>
+        </Topology>
+        <Geometry GeometryType="XYZ">
+          <DataItem Dimensions="{total_nodes} 3" NumberType="Float" Precision="8" Format="HDF">{h5}:/capsules/mesh/{name}</DataItem>
+        </Geometry>
+        <Attribute Name="capsule" AttributeType="Scalar" Center="Node">
+          <DataItem Dimensions="{total_nodes}" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/capsule_id</DataItem>
+        </Attribute>
+      </Grid>
+"#
+        ));
+    }
+    s.push_str("    </Grid>\n  </Domain>\n</Xdmf>\n");
+    s
+}
+
+/// Writes `text` to `path` through a temporary file in the same directory that is synced and
+/// renamed over `path`: a crash leaves the old file or the new one, never a partial one.
+fn write_atomically(path: &Path, text: &str) -> Result<(), OutputError> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| OutputError::invalid(path, "XDMF sidecar path has no file name"))?;
+    let mut tmp_name = std::ffi::OsString::from(".");
+    tmp_name.push(name);
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
+    let written = fs::File::create(&tmp)
+        .and_then(|mut f| {
+            f.write_all(text.as_bytes())?;
+            f.sync_all()
+        })
+        .map_err(OutputError::io(&tmp, "writing the temporary XDMF sidecar"))
+        .and_then(|()| {
+            fs::rename(&tmp, path).map_err(OutputError::io(
+                path,
+                "renaming the XDMF sidecar into place",
+            ))
+        });
+    if written.is_err() {
+        // Best effort: the error being returned matters more than a stray temporary file.
+        let _ = fs::remove_file(&tmp);
+    }
+    written
+}
+
+/// `text` with the XML special characters replaced by entities.
+fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}

@@ -1,0 +1,130 @@
+//! Turns the membrane's capsule snapshots into output: per-capsule observables (centroid,
+//! velocity, Taylor deformation D, inclination θ, volume and area drift) at every status
+//! record, and meshes at the mesh interval, in results.h5 and capsules.xmf.
+//!
+//! Observables are computed here, by the coordinator, from the node positions and velocities
+//! and the announced topology, so that every membrane participant (ours or another model that
+//! speaks the protocol) gets the same definitions. Shear plane: flow along z, gradient along y
+//! (the axis the moving walls bound).
+
+use membrane_proc::observables::{CapsuleObservables, capsule_observables};
+use protocol::messages::MembraneStatus;
+use protocol::scene::Scene;
+
+use super::RunError;
+use super::membrane_link::Topology;
+use crate::output::{CapsuleLayout, CapsuleOutput, ResultsFile};
+
+/// Flow direction (z).
+const FLOW_AXIS: usize = 2;
+/// Shear gradient direction (y).
+const GRADIENT_AXIS: usize = 1;
+
+/// The capsule output of one run.
+pub struct CapsuleRecorder {
+    topology: Topology,
+    output: CapsuleOutput,
+    observables: Vec<CapsuleObservables>,
+    /// Latest observables per capsule (for summaries and reports).
+    pub latest_step: u64,
+    /// Seconds the membrane reported computing, summed.
+    pub compute_seconds: f64,
+    /// Seconds the membrane reported waiting for the fluid, summed.
+    pub wait_seconds: f64,
+    /// Largest |V − V₀|/V₀ reported so far.
+    pub max_volume_drift: f64,
+    /// Smallest gap reported so far (lattice units).
+    pub min_gap: f64,
+}
+
+impl CapsuleRecorder {
+    /// Sets up the capsule output for `topology` (checked against the scene's capsule count).
+    pub fn new(
+        topology: Topology,
+        scene: &Scene,
+        results: &ResultsFile,
+    ) -> Result<CapsuleRecorder, RunError> {
+        let expected = scene.capsules.as_ref().map_or(0, |c| c.count);
+        if topology.capsules != expected {
+            return Err(RunError::Missing {
+                what: format!(
+                    "a topology for the scene's {expected} capsules (the membrane announced {})",
+                    topology.capsules
+                ),
+            });
+        }
+        let output = results.capsule_output(&CapsuleLayout {
+            count: topology.capsules,
+            nodes_per_capsule: topology.nodes_per_capsule,
+            triangles: &topology.triangles,
+            reference_volume: topology.reference_volume,
+            reference_area: topology.reference_area,
+        })?;
+        Ok(CapsuleRecorder {
+            observables: vec![CapsuleObservables::absent(); topology.capsules],
+            topology,
+            output,
+            latest_step: 0,
+            compute_seconds: 0.0,
+            wait_seconds: 0.0,
+            max_volume_drift: 0.0,
+            min_gap: f64::INFINITY,
+        })
+    }
+
+    /// The topology.
+    pub fn topology(&self) -> &Topology {
+        &self.topology
+    }
+
+    /// The latest observables, capsule by capsule.
+    pub fn observables(&self) -> &[CapsuleObservables] {
+        &self.observables
+    }
+
+    /// Records the snapshot of `step`: observables always, the mesh if `mesh`.
+    pub fn record(
+        &mut self,
+        step: u64,
+        positions: &[[f64; 3]],
+        velocities: &[[f64; 3]],
+        mesh: bool,
+    ) -> Result<(), RunError> {
+        let npc = self.topology.nodes_per_capsule;
+        for (k, (o, (x, u))) in self
+            .observables
+            .iter_mut()
+            .zip(positions.chunks(npc).zip(velocities.chunks(npc)))
+            .enumerate()
+        {
+            *o = capsule_observables(
+                x,
+                u,
+                &self.topology.triangles,
+                self.topology.reference_volume,
+                self.topology.reference_area,
+                FLOW_AXIS,
+                GRADIENT_AXIS,
+            )
+            .map_err(|e| RunError::Missing {
+                what: format!("observables of capsule {k} at step {step}: {e}"),
+            })?;
+        }
+        let time = step as f64;
+        self.output
+            .append_observables(step, time, &self.observables)?;
+        if mesh {
+            self.output.write_mesh(step, time, positions)?;
+        }
+        self.latest_step = step;
+        Ok(())
+    }
+
+    /// Adds the figures of a membrane status.
+    pub fn note_status(&mut self, s: &MembraneStatus) {
+        self.compute_seconds += s.compute_seconds;
+        self.wait_seconds += s.wait_seconds;
+        self.max_volume_drift = self.max_volume_drift.max(s.max_volume_drift);
+        self.min_gap = self.min_gap.min(s.min_gap);
+    }
+}
