@@ -209,6 +209,10 @@ fn dispatch(cli: Cli) -> Result<()> {
                 summary.last.flow_rate
             );
             println!(
+                "  {}",
+                summary.split.per_step(summary.steps, summary.wall_seconds)
+            );
+            println!(
                 "  results: {} (fields: {})",
                 summary.results.display(),
                 out_dir.join("results.xmf").display()

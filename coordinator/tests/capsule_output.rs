@@ -97,6 +97,11 @@ fn write_test_output(dir: &Path) {
     assert_eq!(out.xmf_path(), dir.join("capsules.xmf"));
 }
 
+/// Reads one per-capsule vector out of a capsule's observables.
+type VectorOf = fn(&CapsuleObservables) -> [f64; 3];
+/// Reads one per-capsule scalar out of a capsule's observables.
+type ScalarOf = fn(&CapsuleObservables) -> f64;
+
 /// Bitwise comparison that treats NaN as equal to NaN.
 fn same(a: f64, b: f64) -> bool {
     a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
@@ -165,7 +170,7 @@ fn two_capsules_three_steps_read_back() {
         TIMES.to_vec()
     );
     let expected: Vec<Vec<CapsuleObservables>> = (0..3).map(observables).collect();
-    let vectors: [(&str, fn(&CapsuleObservables) -> [f64; 3]); 3] = [
+    let vectors: [(&str, VectorOf); 3] = [
         ("centroid", |o| o.centroid),
         ("velocity", |o| o.velocity),
         ("semi_axes", |o| o.semi_axes),
@@ -185,7 +190,7 @@ fn two_capsules_three_steps_read_back() {
             }
         }
     }
-    let scalars: [(&str, fn(&CapsuleObservables) -> f64); 4] = [
+    let scalars: [(&str, ScalarOf); 4] = [
         ("taylor_deformation", |o| o.taylor_deformation),
         ("inclination", |o| o.inclination),
         ("volume_drift", |o| o.volume_drift),
@@ -218,9 +223,8 @@ fn two_capsules_three_steps_read_back() {
     assert_eq!(read.count, COUNT);
     assert_eq!(read.step, STEPS.to_vec());
     assert_eq!(read.time, TIMES.to_vec());
-    for row in 0..3 {
-        for k in 0..COUNT {
-            let o = &expected[row][k];
+    for (row, capsules) in expected.iter().enumerate() {
+        for (k, o) in capsules.iter().enumerate() {
             assert!(same(read.taylor_deformation[row][k], o.taylor_deformation));
             assert!(same(read.inclination[row][k], o.inclination));
             assert!(same(read.volume_drift[row][k], o.volume_drift));
@@ -421,7 +425,6 @@ fn h5py_reads_the_capsule_output() {
     }
     let dir = tempfile::tempdir().expect("tempdir");
     write_test_output(dir.path());
-    write_test_output(Path::new("/tmp/capsule_keep"));
     let m = mesh();
     let out = command_without_inherited_descriptors("python3")
         .args(["-c", H5PY_CHECK])
@@ -430,7 +433,6 @@ fn h5py_reads_the_capsule_output() {
         .arg(m.triangles.len().to_string())
         .output()
         .expect("run python3");
-    println!("{}", String::from_utf8_lossy(&out.stdout));
     assert!(
         out.status.success(),
         "h5py check failed:\n{}\n{}",

@@ -3,7 +3,7 @@
 //!
 //! Everything is in lattice units: lengths in lattice spacings Δx, velocities in Δx per time
 //! step, volumes in Δx³, areas in Δx², angles in radians. The mesh must be closed, with its
-//! triangles counter-clockwise seen from outside (as [`crate::icosphere`] builds them), and the
+//! triangles counter-clockwise seen from outside (as [`crate::icosphere()`] builds them), and the
 //! positions must be one continuous image of the capsule (not wrapped into a periodic box).
 //!
 //! # Definitions
@@ -277,7 +277,7 @@ where
     let eigen =
         SymmetricEigen::try_new(moment, f64::EPSILON, 10_000).ok_or(ObservablesError::Eigen)?;
     let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| eigen.eigenvalues[j].total_cmp(&eigen.eigenvalues[i]));
+    order.sort_unstable_by(|&i, &j| eigen.eigenvalues[j].total_cmp(&eigen.eigenvalues[i]));
     let semi_axes = order.map(|k| (5.0 * eigen.eigenvalues[k].max(0.0) / volume).sqrt());
     let principal_axes = order.map(|k| {
         let e = eigen.eigenvectors.column(k).normalize();

@@ -10,7 +10,7 @@
 //! out to round-off, and the tolerances below are tight. The semi-axes themselves carry the
 //! mesh error (the inscribed polyhedron is slightly smaller than the ellipsoid).
 
-use std::f64::consts::{FRAC_PI_2, PI};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 use membrane_proc::icosphere::icosphere;
 use membrane_proc::observables::{CapsuleObservables, ObservablesError, capsule_observables};
@@ -96,7 +96,7 @@ fn distance(p: [f64; 3], q: [f64; 3]) -> f64 {
 /// |Δc| ≤ 3.6e-15 (shift ≈ 300); the tolerances (1e-12, 1e-12, 1e-11) leave a factor ≥ 200. The
 /// semi-axes are the stretch's times one common factor, 1 − 7.2e-4 at level 4 (tolerance 1.5e-3). A wrong D such as
 /// (L² − B²)/(L² + B²) or one from the largest and smallest of all three semi-axes misses by
-/// more than 0.1 here.
+/// at least 0.08 here.
 #[test]
 fn tilted_ellipsoid_gives_its_deformation_inclination_and_centroid() {
     let shift = [12.25, -3.5, 301.75];
@@ -106,16 +106,7 @@ fn tilted_ellipsoid_gives_its_deformation_inclination_and_centroid() {
         [5.0, 3.0, 1.5], // c smallest: must be excluded, not taken as B
         [3.0, 5.0, 4.0], // the longer in-plane semi-axis along the gradient
     ];
-    let thetas = [
-        -1.4,
-        -0.7853981633974483,
-        -0.3,
-        0.0,
-        0.2,
-        0.6,
-        1.2,
-        FRAC_PI_2,
-    ];
+    let thetas = [-1.4, -FRAC_PI_4, -0.3, 0.0, 0.2, 0.6, 1.2, FRAC_PI_2];
     let (mut worst_d, mut worst_theta, mut worst_c) = (0.0f64, 0.0f64, 0.0f64);
     for axes in AXES {
         for shape in shapes {
@@ -171,7 +162,7 @@ fn tilted_ellipsoid_gives_its_deformation_inclination_and_centroid() {
 #[test]
 fn inclination_is_positive_towards_plus_gradient() {
     for (flow, gradient) in AXES {
-        for (theta, expected) in [(PI / 4.0, PI / 4.0), (-PI / 4.0, -PI / 4.0)] {
+        for (theta, expected) in [(FRAC_PI_4, FRAC_PI_4), (-FRAC_PI_4, -FRAC_PI_4)] {
             let capsule = ellipsoid(3, [6.0, 3.0, 4.0], (flow, gradient), theta, [0.0; 3]);
             let obs = observe(&capsule, flow, gradient);
             assert!((obs.inclination - expected).abs() < 1e-12, "{obs:?}");

@@ -1,5 +1,6 @@
 //! A participant that dies or hangs: `clogsim run` says which, at what step, exits non-zero,
-//! and leaves a valid results file with what was written so far.
+//! stops the other participant (no process outlives the run), and leaves a valid results file
+//! with what was written so far — for the fluid alone and for the coupled fluid + membrane.
 
 use std::io::Read;
 use std::process::Stdio;
@@ -36,24 +37,51 @@ fn children_named(parent: u32, name: &str) -> Vec<u32> {
     out
 }
 
-fn write_scene(dir: &std::path::Path) -> std::path::PathBuf {
-    let path = dir.join("long-duct.toml");
-    std::fs::write(
-        &path,
-        "[geometry]\nlength = 40\nwidth = 30\nheight = 20\n[fluid]\ntau = 0.9\nbody_force = [0.0, 0.0, 1e-6]\n[run]\nsteps = 100000000\nstatus_interval = 20\nfield_interval = 100\n",
-    )
-    .unwrap();
+const DUCT: &str = "[geometry]\nlength = 40\nwidth = 30\nheight = 20\n[fluid]\ntau = 0.9\nbody_force = [0.0, 0.0, 1e-6]\n[run]\nsteps = 100000000\nstatus_interval = 20\nfield_interval = 100\n";
+
+/// One capsule in a 16³ duct: both participants run.
+const COUPLED: &str = "[geometry]\nlength = 16\nwidth = 16\nheight = 16\n[fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 1e-6]\n[capsules]\ncount = 1\nradius = 3.0\nmesh_level = 2\nshear_modulus = 0.01\n[capsules.placement]\ncentres = [[7.5, 7.5, 7.5]]\n[run]\nsteps = 100000000\nstatus_interval = 20\nfield_interval = 100\n";
+
+fn write_scene(dir: &std::path::Path, text: &str) -> std::path::PathBuf {
+    let path = dir.join("long-run.toml");
+    std::fs::write(&path, text).unwrap();
     path
 }
 
-/// Starts `clogsim run`, waits for its fluid-proc child and for some output, then applies
-/// `signal` to the child; returns clogsim's exit status, stderr and output dir.
+fn wait_for_child(parent: u32, name: &str) -> u32 {
+    let t = Instant::now();
+    loop {
+        if let Some(pid) = children_named(parent, name).first() {
+            return *pid;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "{name} never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Gone or a zombie (exited, not yet reaped).
+fn process_gone(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat.contains(") Z"),
+    }
+}
+
+/// Starts `clogsim run` on `scene_text`, waits for its children and for some output, then applies
+/// `signal` to the child named `victim`; returns clogsim's exit status, stderr and output dir,
+/// after checking that no child outlived clogsim.
 fn run_and_signal(
+    scene_text: &str,
+    victim: &str,
     signal: i32,
     extra: &[&str],
 ) -> (std::process::ExitStatus, String, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
-    let scene = write_scene(dir.path());
+    let scene = write_scene(dir.path(), scene_text);
+    let coupled = scene_text.contains("[capsules]");
     let out = dir.path().join("out");
     let mut clogsim = command_without_inherited_descriptors(executable("clogsim"))
         .arg("run")
@@ -63,20 +91,20 @@ fn run_and_signal(
         .args(["--quiet", "--threads", "1"])
         .args(extra)
         .env("CLOGSIM_FLUID_PROC", executable("fluid-proc"))
+        .env("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"))
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let t = Instant::now();
-    let child = loop {
-        if let Some(pid) = children_named(clogsim.id(), "fluid-proc").first() {
-            break *pid;
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(20),
-            "fluid-proc never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
+    let mut children = vec![wait_for_child(clogsim.id(), "fluid-proc")];
+    if coupled {
+        children.push(wait_for_child(clogsim.id(), "membrane-proc"));
+    }
+    let child = if victim == "fluid-proc" {
+        children[0]
+    } else {
+        children[1]
     };
     // Let it write some records and a field snapshot (the sidecar appears with the first).
     while !out.join("results.xmf").is_file() {
@@ -106,14 +134,16 @@ fn run_and_signal(
         .unwrap()
         .read_to_string(&mut stderr)
         .unwrap();
-    assert!(children_named(clogsim.id(), "fluid-proc").is_empty());
-    if signal == libc::SIGSTOP {
-        // The hung child was killed by clogsim: no orphan left.
+    // No orphans: the victim (killed, or killed by clogsim when it hung) and the other
+    // participant (stopped by clogsim) are gone.
+    for pid in &children {
+        let t = Instant::now();
+        while !process_gone(*pid) && t.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
         assert!(
-            !std::path::Path::new(&format!("/proc/{child}/stat")).exists()
-                || std::fs::read_to_string(format!("/proc/{child}/stat"))
-                    .unwrap_or_default()
-                    .contains(") Z")
+            process_gone(*pid),
+            "process {pid} outlived the run\n{stderr}"
         );
     }
     (status, stderr, dir)
@@ -141,7 +171,7 @@ fn check_file_intact(dir: &std::path::Path) {
 
 #[test]
 fn a_killed_fluid_process_is_reported_and_the_output_survives() {
-    let (status, stderr, dir) = run_and_signal(libc::SIGKILL, &[]);
+    let (status, stderr, dir) = run_and_signal(DUCT, "fluid-proc", libc::SIGKILL, &[]);
     assert!(!status.success());
     assert!(
         stderr.contains("fluid-proc") && stderr.contains("died") && stderr.contains("SIGKILL"),
@@ -156,9 +186,58 @@ fn a_killed_fluid_process_is_reported_and_the_output_survives() {
 
 #[test]
 fn a_hung_fluid_process_is_detected_killed_and_reported() {
-    let (status, stderr, dir) =
-        run_and_signal(libc::SIGSTOP, &["--set", "run.stall_timeout_s=1.5"]);
+    let (status, stderr, dir) = run_and_signal(
+        DUCT,
+        "fluid-proc",
+        libc::SIGSTOP,
+        &["--set", "run.stall_timeout_s=1.5"],
+    );
     assert!(!status.success());
     assert!(stderr.contains("stopped answering"), "{stderr}");
+    check_file_intact(dir.path());
+}
+
+fn check_capsules_intact(dir: &std::path::Path) {
+    let series = coordinator::output::read_capsule_series(&dir.join("out/results.h5")).unwrap();
+    assert!(series.step.len() >= 2, "capsule records must survive");
+}
+
+#[test]
+fn a_killed_membrane_is_reported_the_fluid_stopped_and_the_output_survives() {
+    let (status, stderr, dir) = run_and_signal(COUPLED, "membrane-proc", libc::SIGKILL, &[]);
+    assert!(!status.success());
+    assert!(
+        stderr.contains("membrane-proc") && stderr.contains("died") && stderr.contains("SIGKILL"),
+        "{stderr}"
+    );
+    check_file_intact(dir.path());
+    check_capsules_intact(dir.path());
+}
+
+#[test]
+fn a_killed_fluid_in_a_coupled_run_is_reported_the_membrane_stopped() {
+    let (status, stderr, dir) = run_and_signal(COUPLED, "fluid-proc", libc::SIGKILL, &[]);
+    assert!(!status.success());
+    assert!(
+        stderr.contains("fluid-proc") && stderr.contains("died"),
+        "{stderr}"
+    );
+    check_file_intact(dir.path());
+    check_capsules_intact(dir.path());
+}
+
+#[test]
+fn a_hung_membrane_is_detected_killed_and_reported() {
+    let (status, stderr, dir) = run_and_signal(
+        COUPLED,
+        "membrane-proc",
+        libc::SIGSTOP,
+        &["--set", "run.stall_timeout_s=1.5"],
+    );
+    assert!(!status.success());
+    assert!(
+        stderr.contains("membrane-proc") && stderr.contains("stopped answering"),
+        "{stderr}"
+    );
     check_file_intact(dir.path());
 }

@@ -1,34 +1,6 @@
 //! Capsule output in `DIR/results.h5` and its XDMF sidecar `DIR/capsules.xmf`.
 //!
-//! Layout, all in lattice units (lengths in lattice spacings Δx, time in lattice time steps,
-//! velocities in Δx per time step, angles in radians):
-//!
-//! - group `/capsules`, attributes `count` N (u64), `nodes_per_capsule` n (u64),
-//!   `triangles_per_capsule` T (u64), `reference_volume` V₀ (f64, Δx³), `reference_area` A₀
-//!   (f64, Δx²), `units` (string);
-//! - `/capsules/triangles` (N·T × 3, u32): the triangles of all capsules as indices into the
-//!   concatenated node array (capsule k's nodes are k·n … (k+1)·n − 1, so its triangles are the
-//!   one-capsule triangles offset by k·n), counter-clockwise seen from outside;
-//! - `/capsules/capsule_id` (N·n, u32): the capsule each node belongs to (for colouring);
-//! - `/capsules/mesh/SSSSSSSSSS` (N·n × 3, f64): node positions X_i of every capsule at lattice
-//!   step SSSSSSSSSS (10 digits), attributes `step` (u64) and `time` (f64);
-//! - `/capsules/series/`: resizable datasets, one row per [`CapsuleOutput::append_observables`]
-//!   call (S rows): `step` (S, u64), `time` (S, f64), `centroid` (S × N × 3, Δx), `velocity`
-//!   (S × N × 3, Δx/step), `semi_axes` (S × N × 3, Δx, equivalent ellipsoid, descending),
-//!   `taylor_deformation` D (S × N), `inclination` θ (S × N, rad), `volume_drift` (V − V₀)/V₀
-//!   (S × N), `area_drift` (A − A₀)/A₀ (S × N). See
-//!   [`membrane_proc::observables`] for the definitions. A capsule marked absent
-//!   ([`CapsuleObservables::absent`]) has NaN in its row.
-//!
-//! The file is flushed after every write. Within one append the per-capsule datasets are grown
-//! first and `time`, then `step` last: if the run dies in between, `step` is the shortest
-//! dataset, and readers ([`read_capsule_series`]) keep the rows every dataset holds.
-//!
-//! `capsules.xmf` (rewritten atomically after each mesh) is a temporal collection of uniform
-//! grids, one per mesh, with `Triangle` topology (`results.h5:/capsules/triangles`), `XYZ`
-//! geometry (`results.h5:/capsules/mesh/SSSSSSSSSS`), `<Time Value>` = the mesh's time and a
-//! node-centred scalar attribute `capsule` (`results.h5:/capsules/capsule_id`), so that
-//! ParaView (VTK's XDMF reader) shows the capsules, coloured by capsule, over time.
+//! The layout is described on [`CapsuleOutput`].
 
 use std::fs;
 use std::io::Write;
@@ -42,6 +14,11 @@ use super::{OutputError, ResultsFile};
 
 /// File name of the capsule XDMF sidecar, next to `results.h5`.
 pub const CAPSULES_XMF_NAME: &str = "capsules.xmf";
+
+/// Reads one per-capsule vector (3 components) out of a capsule's observables.
+type VectorOf = fn(&CapsuleObservables) -> [f64; 3];
+/// Reads one per-capsule scalar out of a capsule's observables.
+type ScalarOf = fn(&CapsuleObservables) -> f64;
 
 /// Target size (bytes) of one chunk of the per-capsule series datasets.
 const CHUNK_BYTES: usize = 64 * 1024;
@@ -85,7 +62,37 @@ struct SeriesSets {
 }
 
 /// Writer of the capsule output of one run: meshes and per-capsule observables in
-/// `results.h5` (layout in the [module docs](self)), and the sidecar `capsules.xmf`.
+/// `results.h5`, and the sidecar `capsules.xmf`.
+///
+/// Layout, all in lattice units (lengths in lattice spacings Δx, time in lattice time steps,
+/// velocities in Δx per time step, angles in radians):
+///
+/// - group `/capsules`, attributes `count` N (u64), `nodes_per_capsule` n (u64),
+///   `triangles_per_capsule` T (u64), `reference_volume` V₀ (f64, Δx³), `reference_area` A₀
+///   (f64, Δx²), `units` (string);
+/// - `/capsules/triangles` (N·T × 3, u32): the triangles of all capsules as indices into the
+///   concatenated node array (capsule k's nodes are k·n … (k+1)·n − 1, so its triangles are the
+///   one-capsule triangles offset by k·n), counter-clockwise seen from outside;
+/// - `/capsules/capsule_id` (N·n, u32): the capsule each node belongs to (for colouring);
+/// - `/capsules/mesh/SSSSSSSSSS` (N·n × 3, f64): node positions X_i of every capsule at lattice
+///   step SSSSSSSSSS (10 digits), attributes `step` (u64) and `time` (f64);
+/// - `/capsules/series/`: resizable datasets, one row per [`CapsuleOutput::append_observables`]
+///   call (S rows): `step` (S, u64), `time` (S, f64), `centroid` (S × N × 3, Δx), `velocity`
+///   (S × N × 3, Δx/step), `semi_axes` (S × N × 3, Δx, equivalent ellipsoid, descending),
+///   `taylor_deformation` D (S × N), `inclination` θ (S × N, rad), `volume_drift` (V − V₀)/V₀
+///   (S × N), `area_drift` (A − A₀)/A₀ (S × N). See
+///   [`membrane_proc::observables`] for the definitions. A capsule marked absent
+///   ([`CapsuleObservables::absent`]) has NaN in its row.
+///
+/// The file is flushed after every write. Within one append the per-capsule datasets are grown
+/// first and `time`, then `step` last: if the run dies in between, `step` is the shortest
+/// dataset, and readers ([`read_capsule_series`]) keep the rows every dataset holds.
+///
+/// `capsules.xmf` (rewritten atomically after each mesh) is a temporal collection of uniform
+/// grids, one per mesh, with `Triangle` topology (`results.h5:/capsules/triangles`), `XYZ`
+/// geometry (`results.h5:/capsules/mesh/SSSSSSSSSS`), `<Time Value>` = the mesh's time and a
+/// node-centred scalar attribute `capsule` (`results.h5:/capsules/capsule_id`), so that
+/// ParaView (VTK's XDMF reader) shows the capsules, coloured by capsule, over time.
 ///
 /// Holds its own handle to the HDF5 file (the file stays open until both this and the
 /// [`ResultsFile`] are dropped). Write from the thread that writes the [`ResultsFile`].
@@ -384,7 +391,7 @@ impl CapsuleOutput {
         let s = self.records;
         let path = &self.path;
         let sets = &self.series;
-        let vectors: [(&Dataset, &str, fn(&CapsuleObservables) -> [f64; 3]); 3] = [
+        let vectors: [(&Dataset, &str, VectorOf); 3] = [
             (&sets.centroid, "centroid", |o| o.centroid),
             (&sets.velocity, "velocity", |o| o.velocity),
             (&sets.semi_axes, "semi_axes", |o| o.semi_axes),
@@ -404,7 +411,7 @@ impl CapsuleOutput {
                     &format!("appending to /capsules/series/{name}"),
                 ))?;
         }
-        let scalars: [(&Dataset, &str, fn(&CapsuleObservables) -> f64); 4] = [
+        let scalars: [(&Dataset, &str, ScalarOf); 4] = [
             (&sets.taylor_deformation, "taylor_deformation", |o| {
                 o.taylor_deformation
             }),
@@ -474,8 +481,8 @@ impl CapsuleOutput {
     }
 }
 
-/// The per-capsule time series read back from `/capsules/series` (lattice units, see the
-/// [module docs](self)); `centroid[s][k]` is capsule k in row s.
+/// The per-capsule time series read back from `/capsules/series` (lattice units, see
+/// [`CapsuleOutput`]); `centroid[s][k]` is capsule k in row s.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CapsuleSeries {
     /// N: number of capsules.

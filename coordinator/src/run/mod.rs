@@ -124,8 +124,8 @@ pub struct RunSummary {
     pub wall_seconds: f64,
     /// Seconds the fluid spent stepping (LBM and IBM, not waiting).
     pub compute_seconds: f64,
-    /// Seconds the membrane spent computing (0 without capsules).
-    pub membrane_seconds: f64,
+    /// Where the time went (seconds summed over the run).
+    pub split: TimeSplit,
     /// Fluid nodes.
     pub fluid_nodes: u64,
     /// Last status.
@@ -134,6 +134,40 @@ pub struct RunSummary {
     pub reason: String,
     /// results.h5.
     pub results: PathBuf,
+}
+
+/// Where the time of a run went, in seconds summed over all steps, as the participants measured
+/// it. Fluid compute = LBM + IBM; the rest of the wall time is exchange, waiting and output.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TimeSplit {
+    /// Fluid: stream–collide (compute minus IBM).
+    pub lbm: f64,
+    /// Fluid: IBM weights, spreading, interpolation, clearing the force field.
+    pub ibm: f64,
+    /// Fluid: waiting for membrane nodes.
+    pub fluid_wait: f64,
+    /// Membrane: forces, advection, health checks, publishing.
+    pub membrane: f64,
+    /// Membrane: waiting for fluid velocities.
+    pub membrane_wait: f64,
+}
+
+impl TimeSplit {
+    /// One line, milliseconds per step.
+    pub fn per_step(&self, steps: u64, wall: f64) -> String {
+        let k = 1e3 / steps.max(1) as f64;
+        let accounted = self.lbm + self.ibm + self.membrane;
+        format!(
+            "{:.3} ms/step wall: fluid LBM {:.3}, IBM {:.3}, membrane {:.3}, exchange + coordination {:.3} (fluid waited {:.3}, membrane waited {:.3})",
+            wall * k,
+            self.lbm * k,
+            self.ibm * k,
+            self.membrane * k,
+            (wall - accounted).max(0.0) * k,
+            self.fluid_wait * k,
+            self.membrane_wait * k
+        )
+    }
 }
 
 /// A fresh run id: 64 bits mixed from the clock, the pid and a counter.
@@ -417,6 +451,7 @@ fn drive<S: iceoryx2::service::Service>(
     let started = Instant::now();
     let mut step = 0u64;
     let mut compute_seconds = 0.0;
+    let mut split = TimeSplit::default();
     let mut previous: Option<StatusRecord> = None;
     let mut fields_at: Option<u64> = None;
     let mut last: StatusRecord;
@@ -463,6 +498,9 @@ fn drive<S: iceoryx2::service::Service>(
         })?;
         step = s.header.step;
         compute_seconds += s.compute_seconds;
+        split.lbm += s.compute_seconds - s.ibm_seconds;
+        split.ibm += s.ibm_seconds;
+        split.fluid_wait += s.wait_seconds;
         if want_fields {
             link.take_fields(step, |dims, values| {
                 Ok(results.write_fields(step, dims, values)?)
@@ -550,20 +588,20 @@ fn drive<S: iceoryx2::service::Service>(
     let grace = Duration::from_secs(10);
     let how = fluid.peer.finish(grace);
     tracing::info!("{} {how}", fluid.peer.name());
-    let mut membrane_seconds = 0.0;
     if let Some(m) = membrane.as_mut() {
         let how = m.peer.finish(grace);
         tracing::info!("{} {how}", m.peer.name());
     }
     if let Some(c) = &capsules {
-        membrane_seconds = c.compute_seconds;
+        split.membrane = c.compute_seconds;
+        split.membrane_wait = c.wait_seconds;
     }
     Ok(RunSummary {
         run_id,
         steps: step,
         wall_seconds,
         compute_seconds,
-        membrane_seconds,
+        split,
         fluid_nodes,
         last,
         reason,

@@ -130,6 +130,10 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> Awaited for Participant<S,
     }
 
     fn check(&mut self, limit: Duration) -> Result<(), RunError> {
+        if self.got.is_some() {
+            // It answered (a participant that said `stopped` may be gone already).
+            return Ok(());
+        }
         if let Some(how) = self.peer.ended() {
             return Err(RunError::PeerDied {
                 peer: self.peer.name().to_owned(),
