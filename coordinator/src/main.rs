@@ -77,6 +77,38 @@ enum ReportCmd {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// One neo-Hookean capsule in simple shear: steady Taylor deformation D against the
+    /// references of SPEC.md §5 for each Ca_E and resolution (capsule radius, mesh level), with
+    /// the wall time of each run; writes capsule-shear.{csv,txt,png}.
+    Shear {
+        /// Directory for the report files.
+        #[arg(long, default_value = "reports")]
+        out: PathBuf,
+        /// Resolutions as radius:level pairs, coarsest first.
+        #[arg(long, value_delimiter = ',', default_value = "4:3,6:3,8:4")]
+        resolutions: Vec<String>,
+        /// Capillary numbers Ca_E = μγ̇r/E_s (E_s = 3κ_s).
+        #[arg(long, value_delimiter = ',', default_value = "0.025,0.05,0.1,0.2")]
+        ca: Vec<f64>,
+        /// Reynolds number γ̇r²/ν.
+        #[arg(long, default_value_t = 0.1)]
+        reynolds: f64,
+        /// Strain γ̇t to simulate.
+        #[arg(long, default_value_t = 6.0)]
+        strain: f64,
+        /// Cubic box edge over r (walls bound y; x and z periodic).
+        #[arg(long, default_value_t = 8.0)]
+        box_over_radius: f64,
+        /// B = κ_b/(κ_s r²).
+        #[arg(long, default_value_t = 0.0)]
+        bending_ratio: f64,
+        /// Where each case's results.h5 goes (one folder per case).
+        #[arg(long, default_value = "out/capsule-shear")]
+        runs: PathBuf,
+        /// Compute threads per participant (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -231,6 +263,62 @@ fn dispatch(cli: Cli) -> Result<()> {
             refinements,
             if threads == 0 { all_threads() } else { threads },
         ),
+        Cmd::Report {
+            which:
+                ReportCmd::Shear {
+                    out,
+                    resolutions,
+                    ca,
+                    reynolds,
+                    strain,
+                    box_over_radius,
+                    bending_ratio,
+                    runs,
+                    threads,
+                },
+        } => {
+            use coordinator::report::shear::{
+                ShearOptions, TABLE_HEADER, format_shear_table, shear_report, write_shear_csv,
+            };
+            let mut pairs = Vec::new();
+            for r in &resolutions {
+                let parsed = r.split_once(':').and_then(|(a, b)| {
+                    Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<u32>().ok()?))
+                });
+                match parsed {
+                    Some(p) if p.0 > 0.0 && p.1 <= 6 => pairs.push(p),
+                    _ => anyhow::bail!(
+                        "--resolutions: `{r}` is not radius:level (e.g. 4:3, radius > 0, level 0–6)"
+                    ),
+                }
+            }
+            println!("{TABLE_HEADER}");
+            let results = shear_report(&ShearOptions {
+                resolutions: pairs,
+                capillary_numbers: ca,
+                reynolds,
+                strain,
+                box_over_radius,
+                bending_ratio,
+                threads,
+                runs_dir: runs,
+            })?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let csv = out.join("capsule-shear.csv");
+            let txt = out.join("capsule-shear.txt");
+            let png = out.join("capsule-shear.png");
+            write_shear_csv(&csv, &results)?;
+            std::fs::write(&txt, format_shear_table(&results))
+                .with_context(|| format!("writing {}", txt.display()))?;
+            coordinator::report::shear_plot::plot_shear(&png, &results)?;
+            println!(
+                "wrote {}, {} and {}",
+                csv.display(),
+                txt.display(),
+                png.display()
+            );
+            Ok(())
+        }
         Cmd::Bench {
             which: BenchCmd::Membrane { repeats, json },
         } => {

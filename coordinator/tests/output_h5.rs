@@ -117,7 +117,10 @@ fn timeseries_fields_attributes_and_sidecar_read_back() {
         str_attr(&file, "clogsim_version"),
         env!("CARGO_PKG_VERSION")
     );
-    assert_eq!(str_attr(&file, "protocol_version"), "1");
+    assert_eq!(
+        str_attr(&file, "protocol_version"),
+        protocol::messages::PROTOCOL_VERSION.to_string()
+    );
     assert_eq!(str_attr(&file, "run_id"), "run-42");
     assert_eq!(str_attr(&file, "host"), "testhost");
     assert_eq!(str_attr(&file, "run_state"), "completed");

@@ -83,7 +83,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut fz = vec![0.0; n];
     let mut out = vec![[0.0; 3]; m];
     let mut total_f = 0.0;
-    let mut cleared = true;
+    let mut cleared = false;
     println!(
         "IBM kernel: {}×{}×{} nodes, {m} markers",
         grid.nx, grid.ny, grid.nz
@@ -107,18 +107,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let t2 = Instant::now();
                 interpolate(&grid, &w, &u[0], &u[1], &u[2], &mut out);
                 let t3 = Instant::now();
-                total_f = fx.iter().sum();
-                let t4 = Instant::now();
                 clear_spread(&grid, &w, &mut fx, &mut fy, &mut fz);
+                let t4 = Instant::now();
+                if rep == REPEATS + 2 {
+                    // Last step: check, then leave the spread forces for the Σf check.
+                    cleared = [&fx, &fy, &fz].iter().all(|f| f.iter().all(|&v| v == 0.0));
+                }
+                // The same state again for the full fill(0.0): forces just spread.
+                spread(&grid, &w, &forces, &mut fx, &mut fy, &mut fz);
+                if rep == REPEATS + 2 {
+                    total_f = fx.iter().sum();
+                }
                 let t5 = Instant::now();
-                cleared &= [&fx, &fy, &fz].iter().all(|f| f.iter().all(|&v| v == 0.0));
-                let t6 = Instant::now();
                 fx.fill(0.0);
                 fy.fill(0.0);
                 fz.fill(0.0);
-                let t7 = Instant::now();
+                let t6 = Instant::now();
                 if rep >= 3 {
-                    let times = [t1 - t0, t2 - t1, t3 - t2, t5 - t4, t7 - t6, t3 - t0];
+                    let times = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t5, t3 - t0];
                     for (v, d) in t.iter_mut().zip(times) {
                         v.push(d.as_secs_f64());
                     }

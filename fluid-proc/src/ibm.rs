@@ -46,14 +46,22 @@
 //!
 //! # Data layout and order
 //!
-//! [`IbmWeights::compute`] sorts the markers (stable counting sort) by the (z, y) row of their
-//! stencil base node, so consecutive markers touch the same 16 rows of 4 x-consecutive nodes
-//! (the rows of one (z, y) bucket, 3 × 16 × nx f64, sit in L1). For each marker it stores, in
-//! that order, the 3 × 4 weights φ, the base node (x₀, y₀, z₀) (wrapped on periodic axes) and
-//! the marker's index: 112 bytes. Spreading and interpolation stream through this array; on a
-//! lattice of ≥ 4 nodes per axis a marker whose x stencil does not wrap is processed as 16 rows
-//! of one unaligned 4-wide f64 vector each (the row offsets wrap along y and z), other markers
-//! node by node.
+//! [`IbmWeights::compute`] sorts the markers by the cell of their stencil base node: an LSD
+//! radix sort of two stable counting sorts (by x₀, then by the (z₀, y₀) row, the *bucket*), so
+//! the order is (z₀, y₀, x₀, marker index), unique and independent of the thread count. The
+//! sort keys are computed four markers at a time. Consecutive markers then touch the same 16
+//! (z, y) rows of 4 x-consecutive nodes (one bucket's rows, 3 arrays × 16 rows × nx f64 = 19 KB
+//! for nx = 50, stay in L1). For each marker the stencil is stored in that order: the 3 × 4
+//! weights φ, the base node (x₀, y₀, z₀) (wrapped on periodic axes, shifted inside on walls)
+//! and the marker's index, 112 bytes. Spreading and interpolation stream through this array;
+//! on a lattice of ≥ 4 nodes per axis a marker whose x stencil does not wrap is processed as 16
+//! rows of one unaligned 4-wide f64 vector each (the row offsets wrap along y and z), other
+//! markers node by node. Spreading takes up to `GROUP` consecutive markers with the same base
+//! node together: each of the 16 × 3 row vectors is loaded once, receives the markers' terms
+//! in sorted order and is stored once (same result bit for bit as one marker at a time, with
+//! ≈ 2.7× fewer loads and stores on the paper channel, where 24 396 markers share 9 004 base
+//! cells). Interpolation forms Σ_z φ_z Σ_y φ_y u per x lane over the rows and then the dot
+//! product with φ_x.
 //!
 //! # Parallel spreading
 //!
@@ -102,6 +110,10 @@ const MARKERS_PER_CHUNK: usize = 512;
 
 /// At most this many chunks.
 const MAX_CHUNKS: usize = 64;
+
+/// Markers per block of the parallel sort-key pass (a fixed size, so the blocks do not depend
+/// on the thread count).
+const SORT_BLOCK: usize = 4096;
 
 /// Spreading adds up to this many consecutive markers with the same base node row by row
 /// before storing the row.
@@ -195,19 +207,24 @@ pub struct IbmWeights {
     valid: usize,
     /// Whether the AVX2 + FMA kernels are used.
     simd: bool,
-    /// Sort keys of each marker (input order): bucket z₀·ny + y₀ of its base (nz·ny if
-    /// empty) and x₀.
-    keys: Vec<[u32; 2]>,
-    /// Marker indices sorted by x₀ (first radix pass).
+    /// Sort keys of each marker (input order): base plane z₀ (nz if the stencil is empty),
+    /// row y₀ and x₀, clamped into the lattice.
+    keys: Vec<[u32; 3]>,
+    /// Sort buffer (marker indices).
     scratch: Vec<u32>,
-    /// Marker indices in sorted order: by bucket, then x₀, then index.
+    /// Marker indices in sorted order: by z₀, y₀, x₀, index; the empty stencils last.
     order: Vec<u32>,
     /// Stencils in sorted order: `stencils[k]` belongs to marker `order[k]` (k < valid).
     stencils: Vec<Stencil>,
-    /// Start of each bucket in sorted order (nz·ny + 2 entries: the last bucket is "empty").
-    bucket_start: Vec<u32>,
-    /// Counting-sort table of the x₀ pass (nx + 1 entries).
-    x_start: Vec<u32>,
+    /// Start of base plane z in sorted order (nz + 2 entries: [nz] = valid, [nz + 1] = len).
+    plane_start: Vec<u32>,
+    /// Per sort block the marker count, then the write cursor, of each plane (nz + 1 each).
+    block_hist: Vec<u32>,
+    /// Per chunk the counting-sort table of its x₀ pass (nx + 1 each).
+    x_hist: Vec<u32>,
+    /// Per chunk the counting-sort table of its (z₀, y₀) pass: chunk c with planes zs..ze uses
+    /// zs·ny + c .. ze·ny + c + 1.
+    row_hist: Vec<u32>,
     /// Chunk boundaries as z planes (chunk c has base planes chunk_plane[c] .. [c + 1]).
     chunk_plane: Vec<u32>,
     /// Per (z, y) bucket the x nodes covered by its markers' stencils, ⌈nx/64⌉ words each.
@@ -228,8 +245,10 @@ impl IbmWeights {
             scratch: Vec::with_capacity(capacity),
             order: Vec::with_capacity(capacity),
             stencils: Vec::with_capacity(capacity),
-            bucket_start: Vec::new(),
-            x_start: Vec::new(),
+            plane_start: Vec::new(),
+            block_hist: Vec::new(),
+            x_hist: Vec::new(),
+            row_hist: Vec::new(),
             chunk_plane: Vec::with_capacity(MAX_CHUNKS + 1),
             masks: Vec::new(),
         }
@@ -318,73 +337,80 @@ impl IbmWeights {
         let n = positions.len();
         assert!(n < u32::MAX as usize, "too many markers");
         let g = Geo::new(grid);
+        let [nx, ny, nz] = g.n;
         self.len = n;
         self.grid = Some(*grid);
-        self.keys.resize(n, [0; 2]);
+        self.keys.resize(n, [0; 3]);
         self.order.resize(n, 0);
         self.scratch.resize(n, 0);
         self.stencils.resize(n, Stencil::default());
-        let buckets = g.buckets();
-        if self.bucket_start.len() < buckets + 2 {
-            self.bucket_start.resize(buckets + 2, 0);
+        let blocks = n.div_ceil(SORT_BLOCK);
+        let planes = nz + 1; // base planes and "empty"
+        grow(&mut self.block_hist, blocks * planes);
+        grow(&mut self.plane_start, nz + 2);
+        grow(&mut self.x_hist, MAX_CHUNKS * (nx + 1));
+        grow(&mut self.row_hist, nz * ny + MAX_CHUNKS);
+        if g.regular {
+            grow(&mut self.masks, g.buckets() * g.words);
         }
-        if self.x_start.len() < g.n[0] + 1 {
-            self.x_start.resize(g.n[0] + 1, 0);
-        }
-        if g.regular && self.masks.len() < buckets * g.words {
-            self.masks.resize(buckets * g.words, 0);
-        }
-        // Sort keys (bucket, x₀), in parallel over fixed blocks of markers.
+        // The order (z₀, y₀, x₀, marker index) is unique, so however it is computed it does not
+        // depend on the thread count. 1. Sort keys and per-block plane counts, in parallel
+        // over fixed blocks of markers.
         let simd = self.simd;
         self.keys
-            .par_chunks_mut(4096)
-            .zip(positions.par_chunks(4096))
-            .for_each(|(keys, pos)| sort_keys(simd, pos, keys, &g));
-        // LSD radix sort, both passes stable counting sorts: by x₀ into `scratch`, then by
-        // bucket into `order`. The order is (bucket, x₀, marker index): unique, so it does not
-        // depend on how it is computed.
-        let nx = g.n[0];
-        let xs = &mut self.x_start[..nx + 1];
-        xs.fill(0);
-        for k in &self.keys {
-            xs[k[1] as usize + 1] += 1;
+            .par_chunks_mut(SORT_BLOCK)
+            .zip(positions.par_chunks(SORT_BLOCK))
+            .zip(self.block_hist[..blocks * planes].par_chunks_mut(planes))
+            .for_each(|((keys, pos), hist)| {
+                sort_keys(simd, pos, keys, &g);
+                hist.fill(0);
+                for k in keys.iter() {
+                    hist[k[0] as usize] += 1;
+                }
+            });
+        // 2. Plane starts, and each block's write cursor per plane (blocks in order: stable).
+        let mut next = 0u32;
+        for z in 0..planes {
+            self.plane_start[z] = next;
+            for b in 0..blocks {
+                let h = &mut self.block_hist[b * planes + z];
+                let count = *h;
+                *h = next;
+                next += count;
+            }
         }
-        for x in 0..nx {
-            xs[x + 1] += xs[x];
-        }
-        for (m, k) in self.keys.iter().enumerate() {
-            let c = &mut xs[k[1] as usize];
-            self.scratch[*c as usize] = m as u32;
-            *c += 1;
-        }
-        // bucket_start[b] ends as the start of bucket b.
-        let starts = &mut self.bucket_start[..buckets + 2];
-        starts.fill(0);
-        for k in &self.keys {
-            starts[k[0] as usize + 1] += 1;
-        }
-        for b in 0..=buckets {
-            starts[b + 1] += starts[b];
-        }
-        for &m in &self.scratch {
-            let c = &mut starts[self.keys[m as usize][0] as usize];
-            self.order[*c as usize] = m;
-            *c += 1;
-        }
-        // starts[b] is now the end of bucket b: shift right to restore the starts.
-        for b in (1..=buckets + 1).rev() {
-            starts[b] = starts[b - 1];
-        }
-        starts[0] = 0;
-        self.valid = starts[buckets] as usize;
+        self.plane_start[nz + 1] = n as u32;
+        self.valid = self.plane_start[nz] as usize;
+        // 3. Counting sort by plane into `scratch`, in parallel over the blocks.
+        let dst = SyncPtr(self.scratch.as_mut_ptr());
+        self.keys
+            .par_chunks(SORT_BLOCK)
+            .zip(self.block_hist[..blocks * planes].par_chunks_mut(planes))
+            .enumerate()
+            .for_each(|(b, (keys, cursor))| {
+                for (j, k) in keys.iter().enumerate() {
+                    let c = &mut cursor[k[0] as usize];
+                    // SAFETY: the cursors of the blocks run over disjoint ranges of 0..n.
+                    unsafe {
+                        dst.get()
+                            .add(*c as usize)
+                            .write((b * SORT_BLOCK + j) as u32)
+                    };
+                    *c += 1;
+                }
+            });
         self.partition(&g);
-        // Stencils (and masks) chunk by chunk.
+        // 4. Per chunk: sort by (y₀, x₀) within the planes, then the stencils (and masks).
         let ctx = WeightsCtx {
             g,
             positions,
-            order: &self.order,
-            bucket_start: &self.bucket_start,
+            keys: &self.keys,
+            plane_start: &self.plane_start,
             chunk_plane: &self.chunk_plane,
+            sorted: SyncPtr(self.scratch.as_mut_ptr()),
+            buffer: SyncPtr(self.order.as_mut_ptr()),
+            x_hist: SyncPtr(self.x_hist.as_mut_ptr()),
+            row_hist: SyncPtr(self.row_hist.as_mut_ptr()),
             stencils: SyncPtr(self.stencils.as_mut_ptr()),
             masks: SyncPtr(if g.regular {
                 self.masks.as_mut_ptr()
@@ -393,10 +419,10 @@ impl IbmWeights {
             }),
             simd: self.simd,
         };
-        let chunks = self.chunk_plane.len().saturating_sub(1);
+        let chunks = self.chunks();
         if chunks > 1 && rayon::current_num_threads() > 1 {
             (0..chunks).into_par_iter().for_each(|c| {
-                // SAFETY: chunks cover disjoint sorted ranges and disjoint planes (bucket
+                // SAFETY: chunks cover disjoint sorted ranges, table regions and planes (bucket
                 // rows) of the masks; all indices are in range (see `WeightsCtx::chunk`).
                 unsafe { ctx.chunk(c) }
             });
@@ -406,6 +432,8 @@ impl IbmWeights {
                 unsafe { ctx.chunk(c) }
             }
         }
+        // The sorted indices (empty stencils last, from step 3) are in `scratch`.
+        std::mem::swap(&mut self.order, &mut self.scratch);
     }
 
     /// Cuts the valid sorted markers into chunks of whole base planes (see the module docs):
@@ -413,7 +441,7 @@ impl IbmWeights {
     /// ≥ its share of markers; a short remainder joins the last chunk; a periodic z gets an
     /// even number of chunks. Depends only on the per-plane marker counts and the grid.
     fn partition(&mut self, g: &Geo) {
-        let (ny, nz) = (g.n[1], g.n[2]);
+        let nz = g.n[2];
         let cuts = &mut self.chunk_plane;
         cuts.clear();
         if self.valid == 0 {
@@ -426,7 +454,7 @@ impl IbmWeights {
         }
         let target_chunks = self.valid.div_ceil(MARKERS_PER_CHUNK).clamp(2, MAX_CHUNKS);
         let share = self.valid.div_ceil(target_chunks);
-        let at = |z: usize| self.bucket_start[z * ny] as usize;
+        let at = |z: usize| self.plane_start[z] as usize;
         let mut start = 0usize;
         for z in 1..nz {
             if cuts.len() == MAX_CHUNKS {
@@ -451,10 +479,15 @@ impl IbmWeights {
 
     /// Sorted range of chunk `c`'s markers.
     fn chunk_range(&self, c: usize) -> Range<usize> {
-        let ny = self.grid.map_or(1, |g| g.ny);
-        let at = |z: u32| self.bucket_start[z as usize * ny] as usize;
-        let (z0, z1) = (self.chunk_plane[c], self.chunk_plane[c + 1]);
-        at(z0)..at(z1).min(self.valid)
+        let at = |z: u32| self.plane_start[z as usize] as usize;
+        at(self.chunk_plane[c])..at(self.chunk_plane[c + 1])
+    }
+}
+
+/// Grows `v` (zero-filled) to at least `len` elements; never shrinks.
+fn grow<T: Copy + Default>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::default());
     }
 }
 
@@ -522,10 +555,10 @@ fn place(raw: i64, n: usize, periodic: bool) -> Place {
     }
 }
 
-/// Sort keys of a marker: bucket z₀·ny + y₀ of its base row and x₀ (clamped into the lattice),
-/// or `None` for an empty stencil.
+/// Sort keys of a marker: its base node (z₀, y₀, x₀), clamped into the lattice, or `None` for
+/// an empty stencil.
 #[inline]
-fn bucket_of(p: &[f64; 3], g: &Geo) -> Option<[u32; 2]> {
+fn bucket_of(p: &[f64; 3], g: &Geo) -> Option<[u32; 3]> {
     let mut base = [0i64; 3];
     for k in 0..3 {
         if !p[k].is_finite() || g.n[k] == 0 {
@@ -536,14 +569,11 @@ fn bucket_of(p: &[f64; 3], g: &Geo) -> Option<[u32; 2]> {
             Place::At { base: b, .. } => base[k] = b.clamp(0, g.n[k] as i64 - 1),
         }
     }
-    Some([
-        (base[2] as usize * g.n[1] + base[1] as usize) as u32,
-        base[0] as u32,
-    ])
+    Some([base[2] as u32, base[1] as u32, base[0] as u32])
 }
 
-/// Sort keys ([`bucket_of`], nz·ny for an empty stencil) of the markers at `pos` into `keys`.
-fn sort_keys(simd: bool, pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
+/// Sort keys ([`bucket_of`], [nz, 0, 0] for an empty stencil) of the markers at `pos`.
+fn sort_keys(simd: bool, pos: &[[f64; 3]], keys: &mut [[u32; 3]], g: &Geo) {
     #[cfg(target_arch = "x86_64")]
     if simd {
         // SAFETY: `simd` is only set when the CPU has AVX2 and FMA.
@@ -556,16 +586,15 @@ fn sort_keys(simd: bool, pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn sort_keys_avx2(pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
+unsafe fn sort_keys_avx2(pos: &[[f64; 3]], keys: &mut [[u32; 3]], g: &Geo) {
     sort_keys_with::<Avx2>(pos, keys, g);
 }
 
 /// [`sort_keys`]: four markers at a time where all their stencils are plain (no wrapping,
 /// shifting or dropping, see [`Geo::plain`]), else marker by marker with [`bucket_of`].
 #[inline(always)]
-fn sort_keys_with<S: Simd>(pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
-    let empty = [g.buckets() as u32, 0];
-    let ny = g.n[1] as f64;
+fn sort_keys_with<S: Simd>(pos: &[[f64; 3]], keys: &mut [[u32; 3]], g: &Geo) {
+    let empty = [g.n[2] as u32, 0, 0];
     for (p4, k4) in pos.chunks(4).zip(keys.chunks_mut(4)) {
         if p4.len() == 4 {
             let mut fl = [S::splat(0.0); 3];
@@ -575,16 +604,11 @@ fn sort_keys_with<S: Simd>(pos: &[[f64; 3]], keys: &mut [[u32; 2]], g: &Geo) {
                 plain &= S::all_in(fl[a], g.plain[a][0], g.plain[a][1]);
             }
             if plain {
-                // Exact small integers: bucket (⌊z⌋ − 1)·ny + ⌊y⌋ − 1, x₀ = ⌊x⌋ − 1.
+                // Exact small integers: base = ⌊X⌋ − 1 on each axis.
                 let one = S::splat(1.0);
-                let x0 = S::to_array(S::sub(fl[0], one));
-                let b = S::to_array(S::mul_add(
-                    S::sub(fl[2], one),
-                    S::splat(ny),
-                    S::sub(fl[1], one),
-                ));
+                let b = fl.map(|f| S::to_array(S::sub(f, one)));
                 for l in 0..4 {
-                    k4[l] = [b[l] as u32, x0[l] as u32];
+                    k4[l] = [b[2][l] as u32, b[1][l] as u32, b[0][l] as u32];
                 }
                 continue;
             }
@@ -881,9 +905,15 @@ unsafe impl<T> Sync for SyncPtr<T> {}
 struct WeightsCtx<'a> {
     g: Geo,
     positions: &'a [[f64; 3]],
-    order: &'a [u32],
-    bucket_start: &'a [u32],
+    keys: &'a [[u32; 3]],
+    plane_start: &'a [u32],
     chunk_plane: &'a [u32],
+    /// Markers sorted by plane on entry, fully sorted on exit (n elements).
+    sorted: SyncPtr<u32>,
+    /// Buffer of the x₀ pass (n elements).
+    buffer: SyncPtr<u32>,
+    x_hist: SyncPtr<u32>,
+    row_hist: SyncPtr<u32>,
     stencils: SyncPtr<Stencil>,
     /// Null unless the grid is regular.
     masks: SyncPtr<u64>,
@@ -891,10 +921,11 @@ struct WeightsCtx<'a> {
 }
 
 impl WeightsCtx<'_> {
-    /// Computes the stencils of chunk `c` and the masks of its planes.
+    /// Sorts chunk `c`'s markers, computes their stencils and the masks of its planes.
     ///
     /// # Safety
-    /// No other thread may work on chunk `c`; `stencils` has `order.len()` elements and
+    /// No other thread may work on chunk `c`; `sorted`, `buffer` and `stencils` have n =
+    /// `keys.len()` elements, `x_hist` MAX_CHUNKS·(nx + 1), `row_hist` nz·ny + MAX_CHUNKS and
     /// `masks` (if not null) nz·ny·words.
     unsafe fn chunk(&self, c: usize) {
         #[cfg(target_arch = "x86_64")]
@@ -923,10 +954,25 @@ unsafe fn weights_chunk_avx2(ctx: &WeightsCtx<'_>, c: usize) {
 #[inline(always)]
 unsafe fn weights_chunk<S: Simd>(ctx: &WeightsCtx<'_>, c: usize) {
     let g = &ctx.g;
-    let ny = g.n[1];
+    let [nx, ny, _] = g.n;
     let (z0, z1) = (ctx.chunk_plane[c] as usize, ctx.chunk_plane[c + 1] as usize);
-    let valid = ctx.bucket_start[g.buckets()] as usize;
-    let range = ctx.bucket_start[z0 * ny] as usize..(ctx.bucket_start[z1 * ny] as usize).min(valid);
+    let range = ctx.plane_start[z0] as usize..ctx.plane_start[z1] as usize;
+    // SAFETY: the chunk's sorted range and table regions are its own (see `row_hist`).
+    let (sorted, buffer, xh, rh) = unsafe {
+        (
+            std::slice::from_raw_parts_mut(ctx.sorted.get().add(range.start), range.len()),
+            std::slice::from_raw_parts_mut(ctx.buffer.get().add(range.start), range.len()),
+            std::slice::from_raw_parts_mut(ctx.x_hist.get().add(c * (nx + 1)), nx + 1),
+            std::slice::from_raw_parts_mut(ctx.row_hist.get().add(z0 * ny + c), (z1 - z0) * ny + 1),
+        )
+    };
+    // Stable counting sorts: by x₀ (sorted → buffer), then by (z₀, y₀) (buffer → sorted).
+    counting_sort(sorted, buffer, xh, |m| ctx.keys[m as usize][2] as usize);
+    counting_sort(buffer, sorted, rh, |m| {
+        let k = ctx.keys[m as usize];
+        (k[0] as usize - z0) * ny + k[1] as usize
+    });
+    let sorted: &[u32] = sorted;
     if !ctx.masks.get().is_null() {
         // SAFETY: rows z0·ny .. z1·ny of the masks belong to this chunk only.
         unsafe {
@@ -943,7 +989,7 @@ unsafe fn weights_chunk<S: Simd>(ctx: &WeightsCtx<'_>, c: usize) {
         let mut p = [[0.0f64; 4]; 3];
         let mut m = [0u32; 4];
         for l in 0..4 {
-            m[l] = ctx.order[k + l.min(lanes - 1)];
+            m[l] = sorted[k - range.start + l.min(lanes - 1)];
             let pos = ctx.positions[m[l] as usize];
             for a in 0..3 {
                 p[a][l] = pos[a];
@@ -1003,10 +1049,27 @@ unsafe fn weights_chunk<S: Simd>(ctx: &WeightsCtx<'_>, c: usize) {
                     }
                 }
             }
-            // SAFETY: k + l < range.end ≤ order.len() = stencils length; chunk-exclusive.
+            // SAFETY: k + l < range.end ≤ n = stencils length; chunk-exclusive.
             unsafe { ctx.stencils.get().add(k + l).write(st) };
         }
         k += lanes;
+    }
+}
+
+/// Stable counting sort of `src` into `dst` by `key` < `table.len() − 1` (`table` is scratch).
+#[inline(always)]
+fn counting_sort(src: &[u32], dst: &mut [u32], table: &mut [u32], key: impl Fn(u32) -> usize) {
+    table.fill(0);
+    for &m in src {
+        table[key(m) + 1] += 1;
+    }
+    for i in 1..table.len() {
+        table[i] += table[i - 1];
+    }
+    for &m in src {
+        let c = &mut table[key(m)];
+        dst[*c as usize] = m;
+        *c += 1;
     }
 }
 
@@ -1497,8 +1560,7 @@ unsafe fn clear_plane(w: &IbmWeights, g: &Geo, z: usize, f: Arrays) {
         } else {
             zb
         } as usize;
-        let bs = &w.bucket_start;
-        if bs[(zb + 1) * ny].min(w.valid as u32) > bs[zb * ny] {
+        if w.plane_start[zb + 1] > w.plane_start[zb] {
             planes[a] = zb;
             any = true;
         }

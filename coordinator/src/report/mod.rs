@@ -2,6 +2,7 @@
 //!
 //! - [`duct`]: fully developed flow in the empty rectangular channel against the analytic series
 //!   (SPEC.md §5), BGK and TRT over grid refinements, with the observed order of convergence.
+//! - [`shear`]: one capsule in simple shear, steady Taylor deformation against the references.
 //! - [`plot`]: PNG figures of those results, text rendered with an embedded DejaVu Sans font.
 //!
 //! All quantities are in lattice units (Δx = Δt = 1, ρ₀ = 1) unless a name says otherwise
@@ -11,6 +12,8 @@ use std::path::PathBuf;
 
 pub mod duct;
 pub mod plot;
+pub mod shear;
+pub mod shear_plot;
 
 pub use duct::{
     DuctCase, DuctOptions, DuctResult, PAPER_FORCE, PAPER_HEIGHT, PAPER_TAU, PAPER_WIDTH,
@@ -23,7 +26,7 @@ pub use plot::{plot_error_vs_time, register_embedded_font};
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     /// A report case is not a valid simulation (size, τ, force).
-    #[error("invalid duct case {case}: {reason}")]
+    #[error("invalid report case {case}: {reason}")]
     InvalidCase {
         /// The case, as `collision nx×ny`.
         case: String,
@@ -52,6 +55,14 @@ pub enum ReportError {
         /// The image file.
         path: PathBuf,
         /// The drawing backend's message.
+        message: String,
+    },
+    /// A simulation of a report case failed.
+    #[error("report case {case}: {message}")]
+    Run {
+        /// The case.
+        case: String,
+        /// What failed.
         message: String,
     },
     /// The embedded font could not be registered with the plotting library.

@@ -77,11 +77,6 @@ impl CapsuleRecorder {
         &self.topology
     }
 
-    /// The latest observables, capsule by capsule.
-    pub fn observables(&self) -> &[CapsuleObservables] {
-        &self.observables
-    }
-
     /// Records the snapshot of `step`: observables always, the mesh if `mesh`.
     pub fn record(
         &mut self,
