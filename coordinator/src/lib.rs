@@ -2,6 +2,7 @@
 //! output files, validation reports and benchmarks.
 
 pub mod bench;
+pub mod bench_coupled;
 pub mod bench_membrane;
 pub mod check;
 pub mod output;

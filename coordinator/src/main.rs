@@ -113,6 +113,22 @@ enum ReportCmd {
 
 #[derive(Subcommand, Debug)]
 enum BenchCmd {
+    /// Time per step of the coupled paper channel with 38 capsules, participants as processes
+    /// and in-process side by side, split into LBM / IBM / membrane / exchange.
+    Coupled {
+        /// Steps per run.
+        #[arg(long, default_value_t = 200)]
+        steps: u64,
+        /// Runs per mode (alternated).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Threads per participant (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// MLUPS of the fluid on the paper channel and a 128³ box, 1 and all threads, beside the
     /// STREAM bandwidth and the copy ceiling measured in the same run.
     Fluid {
@@ -317,6 +333,24 @@ fn dispatch(cli: Cli) -> Result<()> {
                 txt.display(),
                 png.display()
             );
+            Ok(())
+        }
+        Cmd::Bench {
+            which:
+                BenchCmd::Coupled {
+                    steps,
+                    repeats,
+                    threads,
+                    json,
+                },
+        } => {
+            let b =
+                coordinator::bench_coupled::bench_coupled(steps.max(1), repeats.max(1), threads)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&b)?);
+            } else {
+                print!("{}", coordinator::bench_coupled::format_coupled_bench(&b));
+            }
             Ok(())
         }
         Cmd::Bench {

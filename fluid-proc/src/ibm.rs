@@ -46,12 +46,15 @@
 //!
 //! # Data layout and order
 //!
-//! [`IbmWeights::compute`] sorts the markers by the cell of their stencil base node: an LSD
-//! radix sort of two stable counting sorts (by x₀, then by the (z₀, y₀) row, the *bucket*), so
-//! the order is (z₀, y₀, x₀, marker index), unique and independent of the thread count. The
-//! sort keys are computed four markers at a time. Consecutive markers then touch the same 16
-//! (z, y) rows of 4 x-consecutive nodes (one bucket's rows, 3 arrays × 16 rows × nx f64 = 19 KB
-//! for nx = 50, stay in L1). For each marker the stencil is stored in that order: the 3 × 4
+//! [`IbmWeights::compute`] sorts the markers by the cell of their stencil base node (x₀, y₀, z₀)
+//! into the order (z₀, y₀, x₀, marker index), which is unique, hence independent of how many
+//! threads compute it: the sort keys are computed four markers at a time, a stable counting
+//! sort by the base plane z₀ runs in parallel over fixed blocks of 4096 markers (per-block plane
+//! counts, one serial prefix sum over nz + 1 planes × blocks), and then, per chunk of planes
+//! (below), two stable counting sorts by x₀ and by the (z₀, y₀) row (the *bucket*) run in the
+//! same parallel task that computes the chunk's stencils. Consecutive markers then touch the
+//! same 16 (z, y) rows of 4 x-consecutive nodes (one bucket's rows, 3 arrays × 16 rows × nx f64
+//! = 19 KB for nx = 50, stay in L1). For each marker the stencil is stored in that order: the 3 × 4
 //! weights φ, the base node (x₀, y₀, z₀) (wrapped on periodic axes, shifted inside on walls)
 //! and the marker's index, 112 bytes. Spreading and interpolation stream through this array;
 //! on a lattice of ≥ 4 nodes per axis a marker whose x stencil does not wrap is processed as 16
@@ -326,13 +329,13 @@ impl IbmWeights {
     }
 
     /// Computes the stencils and weights for markers at `positions` (lattice units, node i at
-    /// coordinate i): sorts the markers (stable counting sort) by the (z, y) row of their
-    /// stencil base, cuts them into the spreading chunks and computes the stencils (and, on
-    /// lattices of ≥ 4 nodes per axis, the clearing masks) chunk by chunk in parallel, so that
-    /// [`spread`], [`interpolate`] and [`clear_spread`] stream through them. Periodic axes wrap
+    /// coordinate i): sorts the markers by the cell (z₀, y₀, x₀) of their stencil base, cuts
+    /// them into the spreading chunks and computes the stencils (and, on lattices of ≥ 4 nodes
+    /// per axis, the clearing masks) chunk by chunk in parallel, so that [`spread`],
+    /// [`interpolate`] and [`clear_spread`] stream through them (module docs). Periodic axes wrap
     /// the position; on non-periodic axes nodes outside the lattice are dropped. A non-finite
-    /// coordinate gives an empty stencil. Allocates nothing once the capacity and the bucket
-    /// tables are large enough (the tables are sized on the first call for a grid).
+    /// coordinate gives an empty stencil. Allocates nothing once the capacity and the sort and
+    /// mask tables are large enough (the tables are sized on the first call for a grid).
     pub fn compute(&mut self, grid: &IbmGrid, positions: &[[f64; 3]]) {
         let n = positions.len();
         assert!(n < u32::MAX as usize, "too many markers");

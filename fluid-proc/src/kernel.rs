@@ -191,37 +191,78 @@ unsafe fn dispatch<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     row: &RowPlan,
     simd: Simd,
 ) {
+    // Rows next to a moving wall take their own instantiation of the row loop; every other row
+    // runs code compiled exactly as without moving walls (one test per row, none per node).
+    unsafe {
+        if COLLIDE && row.corrected {
+            dispatch_level::<COLLIDE, MOMENTS, true, F>(ctx, row, simd)
+        } else {
+            dispatch_level::<COLLIDE, MOMENTS, false, F>(ctx, row, simd)
+        }
+    }
+}
+
+#[inline(always)]
+unsafe fn dispatch_level<
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECTED: bool,
+    F: ForceDensity,
+>(
+    ctx: &Ctx<'_, F>,
+    row: &RowPlan,
+    simd: Simd,
+) {
     unsafe {
         match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => row_avx512::<COLLIDE, MOMENTS, F>(ctx, row),
+            Simd::Avx512 => row_avx512::<COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => row_avx2::<COLLIDE, MOMENTS, F>(ctx, row),
-            _ => update_row::<2, COLLIDE, MOMENTS, F>(ctx, row),
+            Simd::Avx2 => row_avx2::<COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
+            _ => update_row::<2, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn row_avx512<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn row_avx512<
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECTED: bool,
+    F: ForceDensity,
+>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
 ) {
-    unsafe { update_row::<8, COLLIDE, MOMENTS, F>(ctx, row) }
+    unsafe { update_row::<8, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn row_avx2<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn row_avx2<
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECTED: bool,
+    F: ForceDensity,
+>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
 ) {
-    unsafe { update_row::<4, COLLIDE, MOMENTS, F>(ctx, row) }
+    unsafe { update_row::<4, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
 }
 
+/// One row. With `CORRECTED` (a row with moving-wall runs, see [`RowPlan::corrected`]) each
+/// run's correction table is looked up and, if it has one, added after the pull; without it the
+/// correction code is compiled out.
 #[inline(always)]
-unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn update_row<
+    const L: usize,
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECTED: bool,
+    F: ForceDensity,
+>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
 ) {
@@ -237,14 +278,13 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
         let (x0, x1) = (run.x0 as usize, run.x1 as usize);
-        // Moving-wall constants: one test per run, none per node.
-        let corrected = COLLIDE && run.correction != NO_CORRECTION;
+        // Moving-wall constants of the run (one test per run, in corrected rows only).
+        let correction = if CORRECTED && COLLIDE && run.correction != NO_CORRECTION {
+            ctx.plan.wall_corrections.get(run.correction as usize)
+        } else {
+            None
+        };
         if run.wraps {
-            let correction = if corrected {
-                ctx.plan.wall_corrections.get(run.correction as usize)
-            } else {
-                None
-            };
             for x in x0..x1 {
                 unsafe { wrapping_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x, correction) };
             }
@@ -259,33 +299,25 @@ unsafe fn update_row<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F
             bounced &= bounced - 1;
             from[i] = (OPP[i] * ctx.stride + row_base) as isize;
         }
-        if corrected {
-            let c = &ctx.plan.wall_corrections[run.correction as usize];
-            unsafe { corrected_run::<L, COLLIDE, MOMENTS, F>(ctx, &from, row_base, x0, x1, c) };
-            continue;
-        }
-        let mut x = x0;
-        while x + L <= x1 {
-            unsafe { run_nodes::<L, COLLIDE, MOMENTS, false, F>(ctx, &from, row_base, x, &[]) };
-            x += L;
-        }
-        while x < x1 {
-            unsafe { run_nodes::<1, COLLIDE, MOMENTS, false, F>(ctx, &from, row_base, x, &[]) };
-            x += 1;
+        match correction {
+            None => unsafe {
+                stream_run::<L, COLLIDE, MOMENTS, false, F>(ctx, &from, row_base, x0, x1, &[])
+            },
+            Some(c) => unsafe {
+                stream_run::<L, COLLIDE, MOMENTS, true, F>(ctx, &from, row_base, x0, x1, c)
+            },
         }
     }
 }
 
-/// A run next to a moving wall: nodes x0..x1 streamed like any run, plus `correction[i]` added
-/// to population i after the pull. Kept out of line, in its own copy per SIMD level, so that the
-/// loop of the other runs compiles exactly as without moving walls (a second inlined copy of the
-/// loop changed how the compiler kept the run's source pointers). `L` = 8 is instantiated only
-/// from `row_avx512` and `L` = 4 only from `row_avx2`, so the matching CPU features are present.
+/// Nodes x0..x1 of one run, `L` at a time then one by one; with `CORRECT`, `correction[i]` is
+/// added to population i after the pull (moving walls), otherwise `correction` is not read.
 #[inline(always)]
-unsafe fn corrected_run<
+unsafe fn stream_run<
     const L: usize,
     const COLLIDE: bool,
     const MOMENTS: bool,
+    const CORRECT: bool,
     F: ForceDensity,
 >(
     ctx: &Ctx<'_, F>,
@@ -293,93 +325,15 @@ unsafe fn corrected_run<
     row_base: usize,
     x0: usize,
     x1: usize,
-    correction: &[f64; Q],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if L == 8 {
-            return unsafe {
-                corrected_run_avx512::<COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction)
-            };
-        }
-        if L == 4 {
-            return unsafe {
-                corrected_run_avx2::<COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction)
-            };
-        }
-    }
-    unsafe {
-        corrected_run_lanes::<L, COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction)
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-#[inline(never)]
-unsafe fn corrected_run_avx512<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
-    ctx: &Ctx<'_, F>,
-    from: &[isize; Q],
-    row_base: usize,
-    x0: usize,
-    x1: usize,
-    correction: &[f64; Q],
-) {
-    unsafe { corrected_nodes::<8, COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline(never)]
-unsafe fn corrected_run_avx2<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
-    ctx: &Ctx<'_, F>,
-    from: &[isize; Q],
-    row_base: usize,
-    x0: usize,
-    x1: usize,
-    correction: &[f64; Q],
-) {
-    unsafe { corrected_nodes::<4, COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction) }
-}
-
-#[inline(never)]
-unsafe fn corrected_run_lanes<
-    const L: usize,
-    const COLLIDE: bool,
-    const MOMENTS: bool,
-    F: ForceDensity,
->(
-    ctx: &Ctx<'_, F>,
-    from: &[isize; Q],
-    row_base: usize,
-    x0: usize,
-    x1: usize,
-    correction: &[f64; Q],
-) {
-    unsafe { corrected_nodes::<L, COLLIDE, MOMENTS, F>(ctx, from, row_base, x0, x1, correction) }
-}
-
-/// The loop of [`corrected_run`]: `L` nodes at a time, then one by one.
-#[inline(always)]
-unsafe fn corrected_nodes<
-    const L: usize,
-    const COLLIDE: bool,
-    const MOMENTS: bool,
-    F: ForceDensity,
->(
-    ctx: &Ctx<'_, F>,
-    from: &[isize; Q],
-    row_base: usize,
-    x0: usize,
-    x1: usize,
-    correction: &[f64; Q],
+    correction: &[f64],
 ) {
     let mut x = x0;
     while x + L <= x1 {
-        unsafe { run_nodes::<L, COLLIDE, MOMENTS, true, F>(ctx, from, row_base, x, correction) };
+        unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += L;
     }
     while x < x1 {
-        unsafe { run_nodes::<1, COLLIDE, MOMENTS, true, F>(ctx, from, row_base, x, correction) };
+        unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += 1;
     }
 }

@@ -10,7 +10,8 @@
 //! the constant 6 wⱼ ρ₀ (eⱼ·u_w). A run lies in one z-y row, so which wall each of its bounced
 //! links crosses is the same for all its nodes: a run next to a moving wall carries the index of
 //! a table of 19 additive constants ([`Run::correction`]); every other run carries
-//! [`NO_CORRECTION`] and is streamed exactly as without moving walls.
+//! [`NO_CORRECTION`], and rows without any corrected run ([`RowPlan::corrected`] false) are
+//! streamed by exactly the code used without moving walls.
 
 use crate::d3q19::{E, Q, W};
 use crate::lattice::{Lattice, wrap};
@@ -54,6 +55,9 @@ pub struct RowPlan {
     pub source_rows: [u32; Q],
     /// Range of this row's runs in `Plan::runs`.
     pub runs: std::ops::Range<u32>,
+    /// `true` if some run of the row has a wall-velocity correction (a row next to a moving
+    /// wall); the kernel streams such rows with a separate copy of its row loop.
+    pub corrected: bool,
 }
 
 /// The whole streaming plan.
@@ -152,10 +156,14 @@ impl Plan {
                 }
                 let last = runs.len() as u32;
                 if last > first {
+                    let corrected = runs[first as usize..last as usize]
+                        .iter()
+                        .any(|r| r.correction != NO_CORRECTION);
                     rows.push(RowPlan {
                         row: (z * ny + y) as u32,
                         source_rows,
                         runs: first..last,
+                        corrected,
                     });
                 }
             }
