@@ -309,7 +309,7 @@ fn dispatch(cli: Cli) -> Result<()> {
                 }
             }
             println!("{TABLE_HEADER}");
-            let results = shear_report(&ShearOptions {
+            let (results, failures) = shear_report(&ShearOptions {
                 resolutions: pairs,
                 capillary_numbers: ca,
                 reynolds,
@@ -324,8 +324,11 @@ fn dispatch(cli: Cli) -> Result<()> {
             let txt = out.join("capsule-shear.txt");
             let png = out.join("capsule-shear.png");
             write_shear_csv(&csv, &results)?;
-            std::fs::write(&txt, format_shear_table(&results))
-                .with_context(|| format!("writing {}", txt.display()))?;
+            let mut table = format_shear_table(&results);
+            for f in &failures {
+                table.push_str(&format!("failed: {f}\n"));
+            }
+            std::fs::write(&txt, table).with_context(|| format!("writing {}", txt.display()))?;
             coordinator::report::shear_plot::plot_shear(&png, &results)?;
             println!(
                 "wrote {}, {} and {}",

@@ -360,6 +360,7 @@ fn walls_at_zero_speed_change_nothing() {
     let plan = Plan::new(&still);
     assert!(plan.wall_corrections.is_empty());
     assert!(plan.runs.iter().all(|r| r.correction == NO_CORRECTION));
+    assert!(plan.rows.iter().all(|r| !r.corrected));
     let mut a = FluidSolver::new(rest, Relaxation::bgk(0.8), [0.0, 0.0, 1e-5], 1.0, 1).unwrap();
     let mut b = FluidSolver::new(still, Relaxation::bgk(0.8), [0.0, 0.0, 1e-5], 1.0, 1).unwrap();
     a.advance_by(50);
@@ -367,7 +368,8 @@ fn walls_at_zero_speed_change_nothing() {
     assert!(a.populations() == b.populations());
 }
 
-/// The plan: only runs of the first and last rows carry corrections; each table holds
+/// The plan: only runs of the first and last rows carry corrections (and only those rows are
+/// flagged `corrected`, i.e. streamed by the kernel's correcting row loop); each table holds
 /// 6 wⱼ ρ₀ (eⱼ·u_w) for the five links crossing that row's wall and 0 elsewhere — also at the
 /// channel edges (x walls) and beside a solid block, where a diagonal link's source lies beyond
 /// both the y wall and an x wall or block: the y wall's velocity is used — so that every node's
@@ -389,6 +391,7 @@ fn the_plan_holds_the_ladd_constants() {
     assert!(!plan.wall_corrections.is_empty());
     for row in &plan.rows {
         let y = row.row as usize % ny;
+        assert_eq!(row.corrected, y == 0 || y == ny - 1, "row y = {y}");
         for run in &plan.runs[row.runs.start as usize..row.runs.end as usize] {
             if y != 0 && y != ny - 1 {
                 assert_eq!(run.correction, NO_CORRECTION, "row y = {y}");

@@ -26,8 +26,10 @@ use nalgebra::Vector3;
 pub struct HealthLimits {
     /// Largest allowed |V − V₀|/V₀. Default 0.005 (0.5 %, SPEC §3).
     pub volume_drift: f64,
-    /// Largest allowed |A − A₀|/A₀. Default 0.2 (20 %): a sphere is the smallest surface for its
-    /// volume, so every deformation grows the area (a Taylor deformation of 0.4 by about 11 %).
+    /// Largest allowed |A − A₀|/A₀. Default 0.5 (50 %): a blow-up detector, not a physical
+    /// limit — a sphere is the smallest surface for its volume, so every deformation grows the
+    /// area (a Taylor deformation of 0.4 by about 11 %; a capsule in shear at Ca_E = 0.2, D ≈ 0.5,
+    /// by more than 20 %, measured in `clogsim report shear`).
     pub area_drift: f64,
     /// A triangle is degenerate below this fraction of its reference area A₀. Default 0.1.
     pub min_triangle_area_fraction: f64,
@@ -39,7 +41,7 @@ impl Default for HealthLimits {
     fn default() -> Self {
         HealthLimits {
             volume_drift: 0.005,
-            area_drift: 0.2,
+            area_drift: 0.5,
             min_triangle_area_fraction: 0.1,
             max_step: 0.1,
         }

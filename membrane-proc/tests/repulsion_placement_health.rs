@@ -981,11 +981,11 @@ fn volume_and_area_drift_and_degenerate_triangles_are_reported() {
         .map(|p| centre + (p - centre) * 1.001)
         .collect();
     assert!(check(&c, 6, &c.triangles, &ok, &ok, &limits).is_ok());
-    // Area: +10 % radius with a tolerant volume limit gives +21 % area.
+    // Area: +25 % radius with a tolerant volume limit gives +56 % area (limit 50 %).
     let big: Vec<Vector3<f64>> = c
         .nodes
         .iter()
-        .map(|p| centre + (p - centre) * 1.1)
+        .map(|p| centre + (p - centre) * 1.25)
         .collect();
     let tolerant = HealthLimits {
         volume_drift: 1.0,

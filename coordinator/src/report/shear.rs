@@ -268,9 +268,11 @@ pub struct ShearOptions {
     pub runs_dir: PathBuf,
 }
 
-/// Runs every case, printing a line as each finishes.
-pub fn shear_report(opts: &ShearOptions) -> Result<Vec<ShearResult>, ReportError> {
+/// Runs every case, printing a line as each finishes; returns the results and the failed cases
+/// with their diagnoses.
+pub fn shear_report(opts: &ShearOptions) -> Result<(Vec<ShearResult>, Vec<String>), ReportError> {
     let mut out = Vec::new();
+    let mut failures = Vec::new();
     for &(radius, mesh_level) in &opts.resolutions {
         for &ca_e in &opts.capillary_numbers {
             let case = ShearCase {
@@ -286,12 +288,21 @@ pub fn shear_report(opts: &ShearOptions) -> Result<Vec<ShearResult>, ReportError
             let dir = opts
                 .runs_dir
                 .join(format!("r{radius}-level{mesh_level}-ca{ca_e}"));
-            let r = run_shear_case(&case, &dir, opts.threads)?;
-            println!("{}", format_row(&r));
-            out.push(r);
+            match run_shear_case(&case, &dir, opts.threads) {
+                Ok(r) => {
+                    println!("{}", format_row(&r));
+                    out.push(r);
+                }
+                // One failed case (an instability, diagnosed by the health checks) does not
+                // hide the others; it is listed with its diagnosis.
+                Err(e) => {
+                    println!("{:5.1}  {:5}  failed: {e}", radius, mesh_level);
+                    failures.push(format!("{}: {e}", case.label()));
+                }
+            }
         }
     }
-    Ok(out)
+    Ok((out, failures))
 }
 
 /// Header of the table.

@@ -45,6 +45,9 @@ pub struct Derived {
     pub membrane_nodes: Option<(usize, usize)>,
     /// Steps for the mean flow to travel the channel length once (flow-through time).
     pub flow_through_steps: f64,
+    /// With moving walls: γ̇ = |u_w(y_max) − u_w(y_min)| / H of the imposed simple shear (then
+    /// `shear_rate` is this one, Re = γ̇ r²/ν and Ca = ρνrγ̇/κ_s use it).
+    pub wall_shear_rate: Option<f64>,
 }
 
 impl Derived {
@@ -58,7 +61,11 @@ impl Derived {
         let w = g.width as f64;
         let h = g.height as f64;
         let nominal_speed = fz * w * w / (8.0 * mu);
-        let shear_rate = 4.0 * nominal_speed / w;
+        let wall_shear_rate = g.moving_walls.as_ref().map(|m| {
+            let d: f64 = (0..3).map(|a| (m.y_max[a] - m.y_min[a]).powi(2)).sum();
+            d.sqrt() / h
+        });
+        let shear_rate = wall_shear_rate.unwrap_or(4.0 * nominal_speed / w);
         let duct = Duct {
             half_x: w / 2.0,
             half_y: h / 2.0,
@@ -68,7 +75,10 @@ impl Derived {
         let (mut reynolds, mut shear_modulus, mut capillary_number, mut membrane_nodes) =
             (None, None, None, None);
         if let Some(c) = &scene.capsules {
-            reynolds = Some(nominal_speed * c.radius / nu);
+            reynolds = Some(match wall_shear_rate {
+                Some(g) => g * c.radius * c.radius / nu,
+                None => nominal_speed * c.radius / nu,
+            });
             let scale = f.density * nu * c.radius * shear_rate;
             match (c.capillary_number, c.shear_modulus) {
                 (Some(ca), _) => {
@@ -117,6 +127,7 @@ impl Derived {
             fluid_memory_bytes: nodes * FLUID_BYTES_PER_NODE,
             membrane_nodes,
             flow_through_steps: g.length as f64 / mean_for_transit,
+            wall_shear_rate,
         }
     }
 }
@@ -133,13 +144,26 @@ impl fmt::Display for Derived {
             "  nominal speed         u_max = f_z W²/(8ρν) {:.4e}",
             self.nominal_speed
         )?;
-        writeln!(
-            out,
-            "  nominal shear rate    γ̇ = 4 u_max/W        {:.4e}",
-            self.shear_rate
-        )?;
-        if let Some(re) = self.reynolds {
-            writeln!(out, "  Reynolds number       Re = u_max r/ν       {re:.4}")?;
+        match self.wall_shear_rate {
+            Some(g) => {
+                writeln!(
+                    out,
+                    "  wall shear rate       γ̇ = |Δu_w|/H         {g:.4e}  (moving walls: simple shear)"
+                )?;
+                if let Some(re) = self.reynolds {
+                    writeln!(out, "  Reynolds number       Re = γ̇ r²/ν          {re:.4}")?;
+                }
+            }
+            None => {
+                writeln!(
+                    out,
+                    "  nominal shear rate    γ̇ = 4 u_max/W        {:.4e}",
+                    self.shear_rate
+                )?;
+                if let Some(re) = self.reynolds {
+                    writeln!(out, "  Reynolds number       Re = u_max r/ν       {re:.4}")?;
+                }
+            }
         }
         if let (Some(ks), Some(ca)) = (self.shear_modulus, self.capillary_number) {
             writeln!(
@@ -148,8 +172,9 @@ impl fmt::Display for Derived {
             )?;
             writeln!(
                 out,
-                "  capillary number      Ca = ρνrγ̇/κ_s        {ca:.4e}  (K = 1/Ca = {:.1})",
-                1.0 / ca
+                "  capillary number      Ca = ρνrγ̇/κ_s        {ca:.4e}  (K = 1/Ca = {:.1}; Ca_E = Ca/3 = {:.4e} in the E_s = 3κ_s convention)",
+                1.0 / ca,
+                ca / 3.0
             )?;
         }
         writeln!(

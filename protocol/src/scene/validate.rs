@@ -178,11 +178,11 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
     match (c.capillary_number, c.shear_modulus) {
         (Some(ca), None) => {
             positive("capsules.capillary_number", ca)?;
-            if scene.fluid.body_force[2] <= 0.0 {
+            if scene.fluid.body_force[2] <= 0.0 && scene.geometry.moving_walls.is_none() {
                 return Err(problem(
                     "capsules.capillary_number",
                     ca,
-                    "needs a positive fluid.body_force[2] (the shear rate γ̇ follows from it); give capsules.shear_modulus instead",
+                    "needs a positive fluid.body_force[2] or geometry.moving_walls (the shear rate γ̇ follows from them); give capsules.shear_modulus instead",
                 ));
             }
         }
