@@ -179,3 +179,78 @@ fn every_case_file_in_the_repository_is_valid() {
         "{m}"
     );
 }
+
+#[test]
+fn the_shear_case_file_derives_its_numbers_from_the_walls() {
+    let scene = load_scene(
+        std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../cases/capsule-shear.toml"
+        )),
+        &[],
+    )
+    .unwrap();
+    let d = Derived::of(&scene);
+    // γ̇ = 2U/H = 2·(1/60)/32, Re = γ̇ r²/ν = 0.1, Ca_E = Ca/3 = μγ̇r/(3κ_s) = 0.1.
+    let g = 2.0 / 60.0 / 32.0;
+    assert!((d.wall_shear_rate.unwrap() - g).abs() < 1e-15);
+    assert!((d.shear_rate - g).abs() < 1e-15);
+    assert!((d.reynolds.unwrap() - 0.1).abs() < 1e-12);
+    assert!((d.capillary_number.unwrap() / 3.0 - 0.1).abs() < 1e-12);
+}
+
+#[test]
+fn moving_walls_and_explicit_centres_are_checked() {
+    let shear = |walls: &str, periodic: &str, centres: &str| {
+        format!(
+            "[geometry]\nlength = 32\nwidth = 32\nheight = 32\nperiodic = {periodic}\n[geometry.moving_walls]\n{walls}\n[fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 0.0]\n[capsules]\ncount = 1\nradius = 4.0\ncapillary_number = 0.3\n[capsules.placement]\n{centres}\n[run]\nsteps = 10\n"
+        )
+    };
+    let good_walls = "y_min = [0.0, 0.0, -0.01]\ny_max = [0.0, 0.0, 0.01]";
+    let xz = "[\"x\", \"z\"]";
+    let one = "centres = [[15.5, 15.5, 15.5]]";
+    // Ca with moving walls: κ_s from the wall shear rate, no body force needed.
+    let s = parse(&shear(good_walls, xz, one), &[]).unwrap();
+    let d = Derived::of(&s);
+    assert!((d.shear_rate - 0.02 / 32.0).abs() < 1e-15);
+    let m = message(
+        &shear("y_min = [0.0, 0.01, 0.0]\ny_max = [0.0, 0.0, 0.0]", xz, one),
+        &[],
+    );
+    assert!(
+        m.contains("geometry.moving_walls.y_min") && m.contains("along itself"),
+        "{m}"
+    );
+    let m = message(
+        &shear("y_min = [0.0, 0.0, -0.5]\ny_max = [0.0, 0.0, 0.0]", xz, one),
+        &[],
+    );
+    assert!(m.contains("0.1"), "{m}");
+    let m = message(&shear(good_walls, "[\"x\", \"y\", \"z\"]", one), &[]);
+    assert!(m.contains("periodic"), "{m}");
+    let m = message(
+        &shear(
+            good_walls,
+            xz,
+            "centres = [[15.5, 15.5, 15.5], [5.0, 5.0, 5.0]]",
+        ),
+        &[],
+    );
+    assert!(m.contains("one centre per capsule"), "{m}");
+    let m = message(
+        &shear(good_walls, xz, "centres = [[15.5, 40.0, 15.5]]"),
+        &[],
+    );
+    assert!(m.contains("centres[0]"), "{m}");
+    let m = message(
+        &shear(
+            good_walls,
+            xz,
+            "centres = [[15.5, 15.5, 15.5]]\nregion_z = [0.0, 30.0]",
+        ),
+        &[],
+    );
+    assert!(m.contains("not both"), "{m}");
+    let m = message(&shear(good_walls, xz, "region_z = [0.0, 30.0]"), &[]);
+    assert!(m.contains("seed"), "{m}");
+}
