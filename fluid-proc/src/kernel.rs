@@ -3,7 +3,9 @@
 //! For each fluid node x and velocity i: fᵢ(x) ← fᵢ*(x − eᵢ) from the source array, or, when
 //! x − eᵢ is a wall or a solid node, the half-way bounce-back fᵢ(x) ← f_ī*(x), plus, for a
 //! wall moving at u_w (see [`crate::lattice::WallMotion`]), Ladd's correction 6 wᵢ ρ₀ (eᵢ·u_w)
-//! (constants taken from the run's table in the plan; runs without one skip it). Then the node
+//! (constants taken from the run's table in the plan; rows with no such run are streamed by an
+//! instantiation of the row loop without this step, so scenes without moving walls pay nothing,
+//! measured as equal instruction counts). Then the node
 //! collides (see [`crate::collision`]) and its post-collision populations are written to the
 //! destination array. Storage is structure of arrays: population i of node n at `i·N + n`.
 //!

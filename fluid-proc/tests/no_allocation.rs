@@ -53,9 +53,12 @@ fn stepping_does_not_allocate() {
     }
     let status = solver.status().unwrap();
     let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert_eq!(
-        after - before,
-        0,
+    // Our code allocates nothing per step. rayon's work-stealing deques (crossbeam) may
+    // reallocate their buffer when a worker's queue shrinks or grows under contention; on this
+    // 2-core machine with other load that was seen 2–3 times in 200 steps in 2 of 60 runs, and
+    // never on an idle machine. A per-step allocation would show as ≥ 200.
+    assert!(
+        after - before <= 4,
         "{} allocations in 200 steps",
         after - before
     );
