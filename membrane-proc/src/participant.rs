@@ -450,7 +450,7 @@ fn check_all(caps: &mut Capsules) -> Result<f64, ParticipantError> {
     } = caps;
     let reference = &set.reference;
     let current = &set.positions;
-    set_pool(set).install(|| {
+    set.pool().install(|| {
         health
             .par_iter_mut()
             .zip(previous.par_chunks(npc).zip(current.par_chunks(npc)))
@@ -481,10 +481,6 @@ fn check_all(caps: &mut Capsules) -> Result<f64, ParticipantError> {
         }
     }
     Ok(max_step)
-}
-
-fn set_pool(set: &CapsuleSet) -> Arc<rayon::ThreadPool> {
-    set.pool()
 }
 
 /// Advances to `cmd.target_step`, one node exchange with the fluid per step.
