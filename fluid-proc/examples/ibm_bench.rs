@@ -8,15 +8,25 @@
 //!
 //! Run: `cargo run --release -p fluid-proc --example ibm_bench`
 //!
-//! Measured on the 2-core AMD EPYC development machine (shared, so medians of 101 steps), in
-//! ns per marker (weights / spread / interp / clear_spread / fill(0.0)) and ms per step:
+//! Measured on the 2-core AMD EPYC development machine (KVM, AVX2 + FMA kernels), 2026-12-14.
+//! The machine is shared: each figure is the median over 8 runs of this benchmark, each run
+//! started only when both cores had been idle for 0.5 s, of the per-run medians of 101 steps.
+//! "Before" is the previous version of `ibm.rs` (z-slabs of one plane in 4 colours, scalar
+//! 216-byte stencils, parallel iterators over markers) in an A/B harness that alternated it
+//! with this version step by step in the same 8 runs (there this version, its caches
+//! disturbed by the other, measured 13.5 / 11.4 / 10.1 ns and 0.86 ms on 2 threads).
 //!
-//! | version                         | threads | weights | spread | interp | clear | fill | step     |
-//! |---------------------------------|---------|---------|--------|--------|-------|------|----------|
-//! | before (z-slabs, 4 colours)     | 1       | FIXME   |        |        |       |      |          |
-//! | before                          | 2       | FIXME   |        |        |       |      |          |
-//! | after (this version)            | 1       | FIXME   |        |        |       |      |          |
-//! | after                           | 2       | FIXME   |        |        |       |      |          |
+//! ns per marker (1 ns ≙ 24.4 µs per step), step = weights + spread + interp:
+//!
+//! | version | threads | weights | spread | interp | clear_spread | fill(0.0) | step [ms] |
+//! |---------|---------|---------|--------|--------|--------------|-----------|-----------|
+//! | before  | 1       | 101.1   | 79.7   | 51.2   | –            | –         | 5.65      |
+//! | before  | 2       | 55.7    | 61.8   | 27.7   | –            | –         | 3.55      |
+//! | after   | 1       | 23.2    | 22.8   | 19.6   | 1.3          | 4.1       | 1.62      |
+//! | after   | 2       | 13.2    | 10.8   | 9.4    | 0.9          | 4.3       | 0.82      |
+//!
+//! (`fill(0.0)` is one thread's memset of the three 225 000-node arrays right after a spread;
+//! `clear_spread` zeroes the 42 227 stencil nodes only.)
 
 use fluid_proc::ibm::{IbmGrid, IbmWeights, clear_spread, interpolate, spread};
 use std::time::Instant;

@@ -82,8 +82,10 @@
 //!
 //! With ≥ 4 nodes per axis, `compute` also records, for each (z, y) bucket, a bit mask of the x
 //! nodes its markers' stencils cover. [`clear_spread`] dilates these masks over the 4 × 4
-//! (z, y) rows of the stencils and zeroes exactly the stencil nodes (the nodes [`spread`] adds
-//! to), far fewer than the nx·ny·nz nodes a `fill(0.0)` writes.
+//! (z, y) rows of the stencils (per plane: an OR over the ≤ 4 base planes, then a sliding OR
+//! over 4 rows) and zeroes exactly the stencil nodes (the nodes [`spread`] adds to), four
+//! nodes per store where they are consecutive: on the paper channel 42 227 of the 225 000
+//! nodes, in parallel over z planes.
 //!
 //! # Arithmetic
 //!
@@ -94,8 +96,13 @@
 //!
 //! # Performance
 //!
-//! Paper channel (50 × 15 × 300 nodes, 24 396 markers), 2 threads: see the figures in
-//! `examples/ibm_bench.rs`.
+//! Paper channel (50 × 15 × 300 nodes, 24 396 markers of 38 capsules), 2 threads on the 2-core
+//! AMD EPYC development machine (`examples/ibm_bench.rs`, medians): weights 13.2, spreading
+//! 10.8, interpolation 9.4 ns per marker, 0.82 ms per step for the three (the previous version,
+//! z-slabs in 4 colours with scalar 216-byte stencils: 55.7, 61.8 and 27.7 ns, 3.55 ms,
+//! measured in the same runs); [`clear_spread`] 0.9 ns per marker (22 µs)
+//! against 4.3 (105 µs) for `fill(0.0)` of the three arrays. 1 thread: 23.2, 22.8, 19.6 ns,
+//! 1.62 ms. Figures and method in the example.
 
 // Fixed 4-point stencils read clearest (and unroll) as indexed loops.
 #![allow(clippy::needless_range_loop)]
@@ -1543,70 +1550,78 @@ pub fn clear_spread(
 }
 
 /// Zeroes the stencil nodes of plane `z`: its row (z, y) is covered by the buckets
-/// (z − a, y − b), a, b ∈ 0..4 (wrapped on periodic axes).
+/// (z − a, y − b), a, b ∈ 0..4 (wrapped on periodic axes), so its mask is the OR of their
+/// masks: per word, the OR over the base planes z − a (those with markers) of each row y′,
+/// then a sliding OR over y′ = y − 3 … y.
 ///
 /// # Safety
 /// Arrays of nx·ny·nz elements; no other thread accesses plane z; regular grid with masks.
 unsafe fn clear_plane(w: &IbmWeights, g: &Geo, z: usize, f: Arrays) {
     let [nx, ny, nz] = g.n;
-    let ny_i = ny as i64;
-    let nz_i = nz as i64;
-    // Buckets of base planes z − 3 … z (those that exist).
-    let mut planes = [usize::MAX; 4];
-    let mut any = false;
+    // Mask rows (offsets of row y = 0) of the base planes z − 3 … z that hold markers.
+    let mut planes = [0usize; 4];
+    let mut count = 0;
     for a in 0..4 {
-        let zb = z as i64 - a as i64;
-        let zb = if g.periodic[2] {
-            zb.rem_euclid(nz_i)
-        } else if zb < 0 {
-            continue;
+        let zb = if z >= a {
+            z - a
+        } else if g.periodic[2] {
+            z + nz - a
         } else {
-            zb
-        } as usize;
+            continue;
+        };
         if w.plane_start[zb + 1] > w.plane_start[zb] {
-            planes[a] = zb;
-            any = true;
+            planes[count] = zb * ny * g.words;
+            count += 1;
         }
     }
-    if !any {
+    if count == 0 {
         return;
     }
-    for y in 0..ny {
-        let row = (z * ny + y) * nx;
-        for word in 0..g.words {
-            let mut m = 0u64;
-            for &zb in &planes {
-                if zb == usize::MAX {
-                    continue;
-                }
-                for b in 0..4 {
-                    let yb = y as i64 - b as i64;
-                    let yb = if g.periodic[1] {
-                        yb.rem_euclid(ny_i)
-                    } else if yb < 0 {
-                        continue;
-                    } else {
-                        yb
-                    } as usize;
-                    m |= w.masks[(zb * ny + yb) * g.words + word];
-                }
-            }
+    let planes = &planes[..count];
+    let masks = &w.masks;
+    // OR over the base planes of mask row y (y in 0..ny).
+    let column = |y: usize, word: usize| {
+        planes
+            .iter()
+            .fold(0u64, |m, &p| m | masks[p + y * g.words + word])
+    };
+    for word in 0..g.words {
+        // Sliding window of the last 3 rows' ORs; periodic y starts with rows ny − 3 … ny − 1.
+        let mut prev = [0u64; 3];
+        if g.periodic[1] {
+            prev = [
+                column(ny - 3, word),
+                column(ny - 2, word),
+                column(ny - 1, word),
+            ];
+        }
+        for y in 0..ny {
+            let cur = column(y, word);
+            let mut m = cur | prev[0] | prev[1] | prev[2];
+            prev = [prev[1], prev[2], cur];
+            let row = (z * ny + y) * nx + word * 64;
+            // Zero 4 nodes at a time: a full nibble with one 4-wide store, else bit by bit.
             while m != 0 {
-                let lo = m.trailing_zeros() as usize;
-                let run = (!(m >> lo)).trailing_zeros() as usize;
-                let x0 = word * 64 + lo;
-                // SAFETY: bits are only set below nx; plane z is this task's.
+                let q = m.trailing_zeros() as usize / 4 * 4;
+                let nibble = (m >> q) & 0xf;
+                // SAFETY: bits are only set below nx (a full nibble: x + 3 < nx); plane z is
+                // this task's.
                 unsafe {
-                    for x in x0..x0 + run {
-                        *f.x.get().add(row + x) = 0.0;
-                        *f.y.get().add(row + x) = 0.0;
-                        *f.z.get().add(row + x) = 0.0;
+                    if nibble == 0xf {
+                        for p in [f.x.get(), f.y.get(), f.z.get()] {
+                            p.add(row + q).cast::<[f64; 4]>().write_unaligned([0.0; 4]);
+                        }
+                    } else {
+                        for j in 0..4 {
+                            if nibble >> j & 1 == 1 {
+                                *f.x.get().add(row + q + j) = 0.0;
+                                *f.y.get().add(row + q + j) = 0.0;
+                                *f.z.get().add(row + q + j) = 0.0;
+                            }
+                        }
                     }
                 }
-                if lo + run >= 64 {
-                    break;
-                }
-                m &= !(((1u64 << run) - 1) << lo);
+                m &= !(0xf << q);
             }
         }
     }
