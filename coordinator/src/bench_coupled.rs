@@ -93,7 +93,12 @@ pub fn bench_coupled(steps: u64, repeats: usize, threads: usize) -> Result<Coupl
     Ok(CoupledBench {
         steps,
         repeats,
-        threads,
+        // 0 means "all cores": record the number that was actually used.
+        threads: if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        },
         rows,
         ratio,
     })

@@ -26,7 +26,7 @@ use protocol::services::{
 };
 
 use crate::force_field::ForceField;
-use crate::ibm::{IbmGrid, IbmWeights, interpolate, spread};
+use crate::ibm::{IbmGrid, IbmWeights, clear_spread, interpolate, spread};
 use crate::solver::FluidSolver;
 
 /// How the participant is run.
@@ -514,7 +514,9 @@ fn advance_coupled<S: iceoryx2::service::Service>(
         let dst = as_triples_mut(out.payload_mut());
         solver.install(|| {
             interpolate(&grid, weights, &m.ux, &m.uy, &m.uz, dst);
-            field.clear();
+            // Zero only the stencil nodes this step's spreading wrote (≈ 5× cheaper than
+            // zeroing the whole field on the paper channel).
+            clear_spread(&grid, weights, &mut field.fx, &mut field.fy, &mut field.fz);
         });
         out.send().map_err(io("exchange/velocities", "send"))?;
         c.wake_membrane
