@@ -9,13 +9,11 @@ export PATH := $(CURDIR)/.venv/bin:$(HOME)/.cargo/bin:$(PATH)
 deps:
 	@./scripts/ensure-deps.sh
 
-# Main job: validate the scenes, run the duct validation case to steady state, then the
-# empty paper channel with its D/d = 1.25 constriction; results in out/.
+# Main job: the quick demo (cases/demo.toml): 10 stiff capsules through a D/d = 1.25
+# constriction — some pass, then a clog; results, summary.json and the PNG figures in out/demo/.
 run: deps
 	$(CARGO) build --release --workspace --bins
-	./target/release/clogsim check cases/paper-channel-empty.toml
-	./target/release/clogsim run cases/duct-flow.toml
-	./target/release/clogsim run cases/paper-channel-empty.toml
+	./target/release/clogsim run cases/demo.toml
 
 test: deps
 	@./scripts/python-env.sh

@@ -5,6 +5,8 @@ pub mod bench;
 pub mod bench_coupled;
 pub mod bench_membrane;
 pub mod check;
+pub mod clog;
 pub mod output;
+pub mod plot;
 pub mod report;
 pub mod run;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use coordinator::run::{RunOptions, default_out_dir, run_scene};
+use coordinator::run::{RunOptions, RunSummary, default_out_dir, resume_run, run_scene};
 use protocol::scene::load_scene;
 
 /// Soft capsules through a microfluidic constriction: lattice Boltzmann fluid and FEM membranes
@@ -15,6 +15,35 @@ use protocol::scene::load_scene;
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
+}
+
+/// How `run` and `resume` run the participants.
+#[derive(clap::Args, Debug)]
+struct HowToRun {
+    /// Run the participants as threads of this process (iceoryx2 local services).
+    #[arg(long)]
+    in_process: bool,
+    /// Compute threads per participant (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Keep running after the clog state is decided (evacuated or clogged), up to run.steps.
+    #[arg(long)]
+    run_on: bool,
+}
+
+impl HowToRun {
+    fn options(&self, out_dir: PathBuf) -> RunOptions {
+        RunOptions {
+            out_dir,
+            in_process: self.in_process,
+            threads: self.threads,
+            quiet: self.quiet,
+            run_on: self.run_on,
+        }
+    }
 }
 
 #[derive(Subcommand, Debug)]
@@ -40,15 +69,19 @@ enum Cmd {
         /// Override a scene field: --set run.steps=1000 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
-        /// Run the participants as threads of this process (iceoryx2 local services).
+        #[command(flatten)]
+        how: HowToRun,
+    },
+    /// Continue an interrupted or checkpointed run from DIR/checkpoint/ (bit-identical to a
+    /// run that was never stopped); appends to DIR/results.h5.
+    Resume {
+        /// The run's output directory.
+        dir: PathBuf,
+        /// New step limit (default: the scene's run.steps).
         #[arg(long)]
-        in_process: bool,
-        /// Fluid compute threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
+        steps: Option<u64>,
+        #[command(flatten)]
+        how: HowToRun,
     },
     /// Validation reports.
     Report {
@@ -59,6 +92,19 @@ enum Cmd {
     Bench {
         #[command(subcommand)]
         which: BenchCmd,
+    },
+    /// Draw the figures of a capsule run from its results.h5 as PNG files: escapees.png (N(t))
+    /// and top-view.png (the x–z plane at K moments); prints one line per PNG written.
+    Plot {
+        /// The run's results.h5, or the output directory that holds it.
+        results: PathBuf,
+        /// Directory for the PNGs (default: the directory of the results file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Number of top-view panels, spread evenly over the meshes written (first and last
+        /// included).
+        #[arg(long, default_value_t = 4)]
+        moments: usize,
     },
 }
 
@@ -215,56 +261,21 @@ fn dispatch(cli: Cli) -> Result<()> {
             case,
             out,
             set,
-            in_process,
-            threads,
-            quiet,
+            how,
         } => {
             let scene = load_scene(&case, &set)?;
             let out_dir = out.unwrap_or_else(|| default_out_dir(&scene));
-            let opts = RunOptions {
-                out_dir: out_dir.clone(),
-                in_process,
-                threads,
-                quiet,
-            };
-            let summary = run_scene(&scene, &opts).with_context(|| {
-                let results = out_dir.join("results.h5");
-                if results.is_file() {
-                    format!(
-                        "run of {} failed; what was written so far is in {}",
-                        case.display(),
-                        results.display()
-                    )
-                } else {
-                    format!(
-                        "run of {} failed before any output was written",
-                        case.display()
-                    )
-                }
-            })?;
-            let mlups = summary.fluid_nodes as f64 * summary.steps as f64
-                / summary.compute_seconds.max(1e-12)
-                / 1e6;
-            println!("run {:016x}: {}", summary.run_id, summary.reason);
-            println!(
-                "  {} steps in {:.2} s wall ({:.2} s fluid compute, {:.1} MLUPS); last: mass {:.9e}, max|u| {:.4e}, Q {:.6e}",
-                summary.steps,
-                summary.wall_seconds,
-                summary.compute_seconds,
-                mlups,
-                summary.last.mass,
-                summary.last.max_speed,
-                summary.last.flow_rate
-            );
-            println!(
-                "  {}",
-                summary.split.per_step(summary.steps, summary.wall_seconds)
-            );
-            println!(
-                "  results: {} (fields: {})",
-                summary.results.display(),
-                out_dir.join("results.xmf").display()
-            );
+            let opts = how.options(out_dir.clone());
+            coordinator::run::interrupt::install_handler();
+            let summary = run_scene(&scene, &opts).with_context(|| failed_run(&case, &out_dir))?;
+            print_summary(&summary, &out_dir);
+            Ok(())
+        }
+        Cmd::Resume { dir, steps, how } => {
+            let opts = how.options(dir.clone());
+            coordinator::run::interrupt::install_handler();
+            let summary = resume_run(&opts, steps).with_context(|| failed_run(&dir, &dir))?;
+            print_summary(&summary, &dir);
             Ok(())
         }
         Cmd::Report {
@@ -377,6 +388,96 @@ fn dispatch(cli: Cli) -> Result<()> {
                 print!("{}", coordinator::bench::format_fluid_bench(&b));
             }
             Ok(())
+        }
+        Cmd::Plot {
+            results,
+            out,
+            moments,
+        } => {
+            let results = coordinator::plot::results_path(&results)?;
+            let out_dir = out.unwrap_or_else(|| coordinator::plot::default_out_dir(&results));
+            for png in coordinator::plot::plot_results(&results, &out_dir, moments)? {
+                println!("{}", png.display());
+            }
+            Ok(())
+        }
+    }
+}
+
+/// The context of a failed run: where what was written so far is.
+fn failed_run(what: &std::path::Path, out_dir: &std::path::Path) -> String {
+    let results = out_dir.join("results.h5");
+    if results.is_file() {
+        format!(
+            "run of {} failed; what was written so far is in {}",
+            what.display(),
+            results.display()
+        )
+    } else {
+        format!(
+            "run of {} failed before any output was written",
+            what.display()
+        )
+    }
+}
+
+/// Prints what a run did, draws its figures (capsule runs) and says where everything is.
+fn print_summary(summary: &RunSummary, out_dir: &std::path::Path) {
+    let mlups = summary.fluid_nodes as f64 * summary.steps as f64
+        / summary.compute_seconds.max(1e-12)
+        / 1e6;
+    println!("run {:016x}: {}", summary.run_id, summary.reason);
+    println!(
+        "  {} steps in {:.2} s wall ({:.2} s fluid compute, {:.1} MLUPS); last: mass {:.9e}, max|u| {:.4e}, Q {:.6e}",
+        summary.steps,
+        summary.wall_seconds,
+        summary.compute_seconds,
+        mlups,
+        summary.last.mass,
+        summary.last.max_speed,
+        summary.last.flow_rate
+    );
+    println!(
+        "  {}",
+        summary.split.per_step(summary.steps, summary.wall_seconds)
+    );
+    if let Some(c) = &summary.clog {
+        println!(
+            "  state: {} — N = {}/{}{}; {}",
+            c.state,
+            c.escapees,
+            c.capsules,
+            c.evacuation_step
+                .map_or(String::new(), |t| format!(", T_evac = {t} steps")),
+            c.reason
+        );
+    }
+    println!(
+        "  results: {} (fields: {}; summary: {})",
+        summary.results.display(),
+        out_dir.join("results.xmf").display(),
+        out_dir.join(coordinator::run::SUMMARY_NAME).display()
+    );
+    if let Some(step) = summary.checkpoint_step {
+        println!(
+            "  checkpoint of step {step} in {}",
+            coordinator::run::checkpoint_dir(out_dir).display()
+        );
+    }
+    if summary.interrupted {
+        println!(
+            "  interrupted: continue with   clogsim resume {}",
+            out_dir.display()
+        );
+    }
+    if summary.clog.is_some() {
+        match coordinator::plot::plot_results(&summary.results, out_dir, 4) {
+            Ok(pngs) => {
+                for p in pngs {
+                    println!("  plot: {}", p.display());
+                }
+            }
+            Err(e) => tracing::warn!("could not draw the figures: {e}"),
         }
     }
 }

@@ -5,6 +5,7 @@
 //! Lattice units throughout (Δx = Δt = 1, ρ₀ = 1); symbols as in SPEC.md §2.
 
 pub mod bench;
+pub mod checkpoint;
 pub mod collision;
 pub mod d3q19;
 pub mod force_field;

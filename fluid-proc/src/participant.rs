@@ -14,10 +14,11 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use protocol::checkpoint::{CheckpointError, ROLE_FLUID, scene_hash};
 use protocol::messages::{
     Action, Command, FIELD_COMPONENTS, FLAG_SEND_FIELDS, FieldHeader, FluidStatus, Header,
     MessageKind, NodeError, NodeHeader, ParticipantState, Vec3, as_triples, as_triples_mut,
-    encode_message,
+    checkpoint_path, encode_message,
 };
 use protocol::participant::{Liveness, SceneWaitError, receive_scene};
 use protocol::scene::{Scene, parse_scene};
@@ -25,6 +26,7 @@ use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, FluidServices, ServiceError, Side, make_node,
 };
 
+use crate::checkpoint::{restore_fluid, save_fluid};
 use crate::force_field::ForceField;
 use crate::ibm::{IbmGrid, IbmWeights, clear_spread, interpolate, spread};
 use crate::solver::FluidSolver;
@@ -135,8 +137,7 @@ impl<S: iceoryx2::service::Service> Link<S> {
 
     /// Blocks until woken or `timeout` passes.
     fn wait(&self, timeout: Duration) -> Result<(), ParticipantError> {
-        self.listener
-            .timed_wait(|_| {}, timeout)
+        protocol::participant::wait_for_wake(&self.listener, timeout)
             .map_err(io("fluid/wake", "wait"))?;
         Ok(())
     }
@@ -206,7 +207,10 @@ pub fn run_participant<S: iceoryx2::service::Service>(
         .subscriber_builder()
         .create()
         .map_err(io("scene", "create subscriber"))?;
-    link.send(ParticipantState::Hello, |_| {})?;
+    // The message of `hello` names the participant and its version (recorded in the results).
+    link.send(ParticipantState::Hello, |s| {
+        s.message = encode_message(concat!("fluid-proc ", env!("CARGO_PKG_VERSION")));
+    })?;
     let scene_text = receive_scene(
         &scene_sub,
         &link.listener,
@@ -346,13 +350,18 @@ fn serve<S: iceoryx2::service::Service>(
                 link.send(ParticipantState::Stopped, |s| s.header.step = solver.step())?;
                 return Ok(());
             }
-            if cmd.action != Action::Advance as u32 {
+            let keep =
+                cmd.action == Action::Checkpoint as u32 || cmd.action == Action::Restore as u32;
+            if keep {
+                checkpoint_or_restore(&cmd, &scene, scene_text, &mut solver)?;
+            } else if cmd.action != Action::Advance as u32 {
                 return Err(ParticipantError::Coordinator(format!(
                     "unknown command action {}",
                     cmd.action
                 )));
             }
             let times = match &mut coupling {
+                _ if keep => BatchTimes::default(),
                 None => advance_alone(link, &mut solver, &cmd, &mut rate)?,
                 Some(c) => match advance_coupled(link, c, &mut solver, &cmd)? {
                     Ok(times) => times,
@@ -426,6 +435,51 @@ fn advance_alone<S: iceoryx2::service::Service>(
         compute: t0.elapsed().as_secs_f64(),
         ..BatchTimes::default()
     })
+}
+
+/// Saves (`Checkpoint`) or loads (`Restore`) the solver state at `cmd.target_step` in
+/// `<run.output>/checkpoint/fluid.ckpt`.
+fn checkpoint_or_restore(
+    cmd: &Command,
+    scene: &Scene,
+    scene_text: &str,
+    solver: &mut FluidSolver,
+) -> Result<(), ParticipantError> {
+    let output = scene.run.output.as_deref().ok_or_else(|| {
+        ParticipantError::Coordinator(
+            "checkpoint or restore asked, but the scene names no run.output directory".into(),
+        )
+    })?;
+    let path = checkpoint_path(output, ROLE_FLUID);
+    let hash = scene_hash(scene_text);
+    let fail = |e: CheckpointError| ParticipantError::Coordinator(e.to_string());
+    if cmd.action == Action::Checkpoint as u32 {
+        if solver.step() != cmd.target_step {
+            return Err(ParticipantError::Coordinator(format!(
+                "checkpoint asked at step {}, but the fluid is at step {}",
+                cmd.target_step,
+                solver.step()
+            )));
+        }
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                ParticipantError::Coordinator(format!("creating {}: {e}", dir.display()))
+            })?;
+        }
+        let bytes = save_fluid(solver, cmd.header.run_id, hash, &path).map_err(fail)?;
+        tracing::info!(step = solver.step(), bytes, path = %path.display(), "fluid checkpoint written");
+    } else {
+        let step = restore_fluid(solver, &path, None, hash).map_err(fail)?;
+        if step != cmd.target_step {
+            return Err(ParticipantError::Coordinator(format!(
+                "{} holds step {step}, the coordinator resumes at step {}",
+                path.display(),
+                cmd.target_step
+            )));
+        }
+        tracing::info!(step, path = %path.display(), "fluid state restored");
+    }
+    Ok(())
 }
 
 /// A coupled advance: one node exchange with the membrane per step.

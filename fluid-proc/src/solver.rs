@@ -197,6 +197,16 @@ impl FluidSolver {
         &mut self.current
     }
 
+    /// Sets the step counter (when restoring a checkpoint, see [`crate::checkpoint`]).
+    pub fn set_step(&mut self, step: u64) {
+        self.step = step;
+    }
+
+    /// Mutable stored moments (when restoring a checkpoint); keep the arrays' lengths.
+    pub fn moments_mut(&mut self) -> &mut Moments {
+        &mut self.moments
+    }
+
     /// Advances one step; with `store_moments`, ρ and u of this step are kept in [`Self::moments`].
     pub fn advance(&mut self, store_moments: bool) {
         self.run(Operation::StreamCollide, 1, store_moments);

@@ -245,10 +245,62 @@ impl CapsuleSet {
         }
     }
 
+    /// Removes every capsule k with `keep[k] == false` (capsules that left through the outlet),
+    /// keeping the others in their order: positions, forces and per-capsule workspaces shrink
+    /// (no reallocation). Returns the number removed.
+    ///
+    /// Panics if `keep.len()` ≠ [`CapsuleSet::count`].
+    pub fn retain_capsules(&mut self, keep: &[bool]) -> usize {
+        assert_eq!(keep.len(), self.count(), "one keep flag per capsule");
+        let npc = self.nodes_per_capsule;
+        let removed = compact_chunks(&mut self.positions, npc, keep);
+        compact_chunks(&mut self.forces, npc, keep);
+        compact_chunks(&mut self.bending, 1, keep);
+        compact_chunks(&mut self.energies, 1, keep);
+        removed
+    }
+
     /// All membrane forces at the current positions: internal forces, then repulsion.
     pub fn compute_forces(&mut self) -> Result<ForceSummary, CapsuleError> {
         let mut s = self.compute_internal_forces();
         s.repulsion = self.add_repulsion_forces()?;
         Ok(s)
+    }
+}
+
+/// Keeps the chunks of `chunk` elements whose flag in `keep` is set, in order, and truncates
+/// `v` to them; returns the number of chunks dropped. Used for every per-capsule array.
+pub fn compact_chunks<T>(v: &mut Vec<T>, chunk: usize, keep: &[bool]) -> usize {
+    let mut to = 0;
+    for (from, &k) in keep.iter().enumerate() {
+        if k {
+            if to != from {
+                for i in 0..chunk {
+                    v.swap(to * chunk + i, from * chunk + i);
+                }
+            }
+            to += 1;
+        }
+    }
+    v.truncate(to * chunk);
+    keep.len() - to
+}
+
+#[cfg(test)]
+mod compaction_tests {
+    use super::compact_chunks;
+
+    #[test]
+    fn compaction_keeps_the_flagged_chunks_in_order() {
+        let mut v: Vec<u32> = (0..12).collect();
+        let removed = compact_chunks(&mut v, 3, &[true, false, true, false]);
+        assert_eq!(removed, 2);
+        assert_eq!(v, [0, 1, 2, 6, 7, 8]);
+        let mut w: Vec<u32> = (0..4).collect();
+        assert_eq!(compact_chunks(&mut w, 1, &[false, false, false, true]), 3);
+        assert_eq!(w, [3]);
+        let mut all: Vec<u32> = (0..4).collect();
+        assert_eq!(compact_chunks(&mut all, 2, &[true, true]), 0);
+        assert_eq!(all, [0, 1, 2, 3]);
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod bending;
 pub mod capsule_set;
+pub mod checkpoint;
 pub mod health;
 pub mod icosphere;
 pub mod observables;

@@ -15,18 +15,21 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use nalgebra::Vector3;
+use protocol::checkpoint::{CheckpointError, ROLE_MEMBRANE, scene_hash};
 use protocol::messages::{
     Action, Command, FLAG_SEND_CAPSULES, Header, MembraneStatus, MessageKind, NodeError,
-    NodeHeader, ParticipantState, TopologyHeader, Vec3, as_triples, encode_message,
+    NodeHeader, ParticipantState, RosterHeader, TopologyHeader, Vec3, as_triples, checkpoint_path,
+    encode_message,
 };
 use protocol::participant::{Liveness, SceneWaitError, receive_scene};
-use protocol::scene::parse_scene;
+use protocol::scene::{Derived, Scene, parse_scene};
 use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, MembraneServices, ServiceError, Side, make_node,
 };
 use rayon::prelude::*;
 
-use crate::capsule_set::{CapsuleError, CapsuleSet};
+use crate::capsule_set::{CapsuleError, CapsuleSet, compact_chunks};
+use crate::checkpoint::{MembraneState, load_membrane, save_membrane};
 use crate::health::{CapsuleHealth, HealthLimits, HealthProblem, check_capsule};
 
 /// How the participant is run.
@@ -142,8 +145,7 @@ impl<S: iceoryx2::service::Service> Link<S> {
     }
 
     fn wait(&self, timeout: Duration) -> Result<(), ParticipantError> {
-        self.listener
-            .timed_wait(|_| {}, timeout)
+        protocol::participant::wait_for_wake(&self.listener, timeout)
             .map_err(io("membrane/wake", "wait"))?;
         Ok(())
     }
@@ -212,7 +214,10 @@ pub fn run_participant<S: iceoryx2::service::Service>(
         .subscriber_builder()
         .create()
         .map_err(io("scene", "create subscriber"))?;
-    link.send(ParticipantState::Hello, |_| {})?;
+    // The message of `hello` names the participant and its version (recorded in the results).
+    link.send(ParticipantState::Hello, |s| {
+        s.message = encode_message(concat!("membrane-proc ", env!("CARGO_PKG_VERSION")));
+    })?;
     let scene_text = receive_scene(
         &scene_sub,
         &link.listener,
@@ -246,6 +251,43 @@ struct Capsules {
     health: Vec<Result<CapsuleHealth, HealthProblem>>,
     limits: HealthLimits,
     step: u64,
+    /// Original index (0 … N₀ − 1) of each capsule present, in array order.
+    ids: Vec<u32>,
+    /// N₀.
+    initial: usize,
+    /// z_out: capsules whose centroid reaches it are removed (None: periodic outlet).
+    outlet_z: Option<f64>,
+    /// Keep flags of the last removal check (reused).
+    keep: Vec<bool>,
+}
+
+impl Capsules {
+    /// Removes the capsules whose centroid (mean of the node positions) has reached z_out;
+    /// returns how many were removed.
+    fn remove_escaped(&mut self) -> usize {
+        let Some(z_out) = self.outlet_z else {
+            return 0;
+        };
+        let npc = self.set.nodes_per_capsule;
+        self.keep.clear();
+        self.keep.extend(
+            self.set
+                .positions
+                .chunks(npc)
+                .map(|x| x.iter().map(|p| p.z).sum::<f64>() / npc as f64 >= z_out)
+                .map(|gone| !gone),
+        );
+        if self.keep.iter().all(|&k| k) {
+            return 0;
+        }
+        let keep = &self.keep;
+        let removed = self.set.retain_capsules(keep);
+        compact_chunks(&mut self.previous, npc, keep);
+        compact_chunks(&mut self.velocities, npc, keep);
+        compact_chunks(&mut self.health, 1, keep);
+        compact_chunks(&mut self.ids, 1, keep);
+        removed
+    }
 }
 
 /// Figures gathered over one advance.
@@ -273,6 +315,8 @@ enum Interrupt {
 }
 
 struct Exchange<S: iceoryx2::service::Service> {
+    /// The capsules present (published at the start and after every removal).
+    roster: Publisher<S, [u32], RosterHeader>,
     nodes: Publisher<S, [Vec3], NodeHeader>,
     velocities: Subscriber<S, [Vec3], NodeHeader>,
     wake_fluid: Notifier<S>,
@@ -294,6 +338,12 @@ fn serve<S: iceoryx2::service::Service>(
     let total = set.positions.len();
     let exchange_services = ExchangeServices::<S>::new(node, opts.run_id, Side::Open)?;
     let exchange = Exchange {
+        roster: services
+            .roster
+            .publisher_builder()
+            .initial_max_slice_len(count.max(1))
+            .create()
+            .map_err(io("membrane/roster", "create publisher"))?,
         nodes: exchange_services
             .nodes
             .publisher_builder()
@@ -361,8 +411,13 @@ fn serve<S: iceoryx2::service::Service>(
         limits: HealthLimits::default(),
         set,
         step: 0,
+        ids: (0..count as u32).collect(),
+        initial: count,
+        outlet_z: Derived::of(&scene).outlet_z,
+        keep: Vec::with_capacity(count),
     };
     check_all(&mut caps)?;
+    publish_roster(&exchange.roster, &caps, opts.run_id)?;
     link.send(ParticipantState::Ready, |s| {
         s.capsules = count as u32;
         s.nodes_per_capsule = npc as u32;
@@ -377,19 +432,30 @@ fn serve<S: iceoryx2::service::Service>(
                 link.send(ParticipantState::Stopped, |s| s.header.step = caps.step)?;
                 return Ok(());
             }
-            if cmd.action != Action::Advance as u32 {
+            let figures = if cmd.action == Action::Checkpoint as u32
+                || cmd.action == Action::Restore as u32
+            {
+                checkpoint_or_restore(&cmd, &scene, scene_text, &mut caps)?;
+                if cmd.action == Action::Restore as u32 {
+                    publish_roster(&exchange.roster, &caps, opts.run_id)?;
+                }
+                Figures::default()
+            } else if cmd.action == Action::Advance as u32 {
+                match advance(link, &exchange, &mut caps, &cmd, opts.run_id)? {
+                    Ok(f) => f,
+                    Err(Interrupt::Stop) => {
+                        link.send(ParticipantState::Stopped, |s| s.header.step = caps.step)?;
+                        return Ok(());
+                    }
+                }
+            } else {
                 return Err(ParticipantError::Coordinator(format!(
                     "unknown command action {}",
                     cmd.action
                 )));
-            }
-            let figures = match advance(link, &exchange, &mut caps, &cmd, opts.run_id)? {
-                Ok(f) => f,
-                Err(Interrupt::Stop) => {
-                    link.send(ParticipantState::Stopped, |s| s.header.step = caps.step)?;
-                    return Ok(());
-                }
             };
+            let count = caps.set.count();
+            let total = caps.set.positions.len();
             if cmd.flags & FLAG_SEND_CAPSULES != 0 {
                 let mut sample = snapshots
                     .loan_slice_uninit(2 * total)
@@ -483,6 +549,101 @@ fn check_all(caps: &mut Capsules) -> Result<f64, ParticipantError> {
     Ok(max_step)
 }
 
+/// Saves (`Checkpoint`) or loads (`Restore`) the membrane state at `cmd.target_step` in
+/// `<run.output>/checkpoint/membrane.ckpt`.
+fn checkpoint_or_restore(
+    cmd: &Command,
+    scene: &Scene,
+    scene_text: &str,
+    caps: &mut Capsules,
+) -> Result<(), ParticipantError> {
+    let output = scene.run.output.as_deref().ok_or_else(|| {
+        ParticipantError::Coordinator(
+            "checkpoint or restore asked, but the scene names no run.output directory".into(),
+        )
+    })?;
+    let path = checkpoint_path(output, ROLE_MEMBRANE);
+    let hash = scene_hash(scene_text);
+    let fail = |e: CheckpointError| ParticipantError::Coordinator(e.to_string());
+    let npc = caps.set.nodes_per_capsule;
+    if cmd.action == Action::Checkpoint as u32 {
+        if caps.step != cmd.target_step {
+            return Err(ParticipantError::Coordinator(format!(
+                "checkpoint asked at step {}, but the membrane is at step {}",
+                cmd.target_step, caps.step
+            )));
+        }
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                ParticipantError::Coordinator(format!("creating {}: {e}", dir.display()))
+            })?;
+        }
+        let state = MembraneState {
+            step: caps.step,
+            initial: caps.initial,
+            nodes_per_capsule: npc,
+            ids: caps.ids.clone(),
+            positions: caps.set.positions.clone(),
+            previous: caps.previous.clone(),
+            velocities: caps.velocities.clone(),
+        };
+        let bytes = save_membrane(&state, cmd.header.run_id, hash, &path).map_err(fail)?;
+        tracing::info!(step = caps.step, bytes, path = %path.display(), "membrane checkpoint written");
+        return Ok(());
+    }
+    let state = load_membrane(&path, hash, caps.initial, npc).map_err(fail)?;
+    if state.step != cmd.target_step {
+        return Err(ParticipantError::Coordinator(format!(
+            "{} holds step {}, the coordinator resumes at step {}",
+            path.display(),
+            state.step,
+            cmd.target_step
+        )));
+    }
+    if caps.ids.len() != caps.initial {
+        return Err(ParticipantError::Coordinator(
+            "restore asked after the run had started: restore right after `ready`".into(),
+        ));
+    }
+    let keep: Vec<bool> = (0..caps.initial as u32)
+        .map(|k| state.ids.binary_search(&k).is_ok())
+        .collect();
+    caps.set.retain_capsules(&keep);
+    compact_chunks(&mut caps.health, 1, &keep);
+    caps.set.positions.copy_from_slice(&state.positions);
+    caps.previous = state.previous;
+    caps.velocities = state.velocities;
+    caps.ids = state.ids;
+    caps.step = state.step;
+    check_all(caps)?;
+    tracing::info!(step = caps.step, capsules = caps.ids.len(), path = %path.display(), "membrane state restored");
+    Ok(())
+}
+
+/// Publishes the capsules present (`membrane/roster`), valid from step `caps.step` on.
+fn publish_roster<S: iceoryx2::service::Service>(
+    roster: &Publisher<S, [u32], RosterHeader>,
+    caps: &Capsules,
+    run_id: u64,
+) -> Result<(), ParticipantError> {
+    let ids = &caps.ids;
+    let mut sample = roster
+        .loan_slice_uninit(ids.len())
+        .map_err(io("membrane/roster", "loan"))?;
+    *sample.user_header_mut() = RosterHeader {
+        header: Header::new(MessageKind::Roster, run_id, caps.step),
+        capsules: ids.len() as u32,
+        initial_capsules: caps.initial as u32,
+        removed_total: (caps.initial - ids.len()) as u32,
+        reserved: 0,
+    };
+    sample
+        .write_from_fn(|i| ids[i])
+        .send()
+        .map_err(io("membrane/roster", "send"))?;
+    Ok(())
+}
+
 /// Advances to `cmd.target_step`, one node exchange with the fluid per step.
 fn advance<S: iceoryx2::service::Service>(
     link: &Link<S>,
@@ -494,10 +655,10 @@ fn advance<S: iceoryx2::service::Service>(
     let mut fig = Figures::default();
     let mut beat = Instant::now();
     let npc = caps.set.nodes_per_capsule as u32;
-    let count = caps.set.count() as u32;
-    let total = caps.set.positions.len();
     while caps.step < cmd.target_step {
         let step = caps.step;
+        let count = caps.set.count() as u32;
+        let total = caps.set.positions.len();
         let t0 = Instant::now();
         let summary = caps.set.compute_forces()?;
         let r = &summary.repulsion;
@@ -583,6 +744,16 @@ fn advance<S: iceoryx2::service::Service>(
         caps.step += 1;
         let moved = check_all(caps)?;
         fig.max_displacement = fig.max_displacement.max(moved);
+        let removed = caps.remove_escaped();
+        if removed > 0 {
+            tracing::info!(
+                step = caps.step,
+                removed,
+                present = caps.ids.len(),
+                "capsules left through the outlet"
+            );
+            publish_roster(&ex.roster, caps, run_id)?;
+        }
         fig.compute += t1.elapsed().as_secs_f64();
     }
     Ok(Ok(fig))

@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAGIC: u64 = u64::from_le_bytes(*b"CLOGSIM\0");
 
 /// Version of this contract. Bump it on any change of a layout or of the step sequence.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// The iceoryx2 version every participant must use (iceoryx2 requires an exact match).
 pub const ICEORYX2_VERSION: &str = "0.10.0";
@@ -37,6 +37,9 @@ pub enum MessageKind {
     CapsuleSnapshot = 8,
     /// The triangles of one capsule's mesh (membrane → coordinator, once).
     Topology = 9,
+    /// The capsules present, in array order (membrane → coordinator and observers; at the start
+    /// and whenever capsules are removed).
+    Roster = 10,
 }
 
 /// Common header of every message. Layout: magic u64 @0, version u32 @8, kind u32 @12,
@@ -138,6 +141,32 @@ pub enum Action {
     Advance = 1,
     /// Stop: report `Stopped` and exit.
     Stop = 2,
+    /// Save the participant's state at its current step (= `target_step`) to
+    /// `<run.output>/checkpoint/<role>.ckpt` (protocol::checkpoint format, written atomically),
+    /// then report `Advanced` at that step.
+    Checkpoint = 3,
+    /// Right after `ready`: load `<run.output>/checkpoint/<role>.ckpt`, check that it was
+    /// written for this scene at step `target_step`, continue from there, report `Advanced` at
+    /// that step.
+    Restore = 4,
+}
+
+impl Action {
+    /// The action of a raw u32, if valid.
+    pub fn from_u32(v: u32) -> Option<Action> {
+        use Action::*;
+        [Advance, Stop, Checkpoint, Restore]
+            .into_iter()
+            .find(|a| *a as u32 == v)
+    }
+}
+
+/// Path of a participant's checkpoint file: `<output>/checkpoint/<role>.ckpt`, `output` being
+/// the scene's `run.output` as the coordinator sent it (an absolute path).
+pub fn checkpoint_path(output: &str, role: &str) -> std::path::PathBuf {
+    std::path::Path::new(output)
+        .join("checkpoint")
+        .join(format!("{role}.ckpt"))
 }
 
 /// `Command::flags` bit for the fluid: publish a field snapshot when `target_step` is reached.
@@ -493,6 +522,28 @@ pub struct TopologyHeader {
     pub reference_area: f64,
 }
 
+/// User header of the capsule roster, whose payload `[u32]` lists the original index
+/// (0 … N₀ − 1, the order of the initial placement) of each capsule present, in the order their
+/// nodes have in every node array from step `header.step` on. Capsules that left through the
+/// outlet are missing; the others keep their relative order. Layout: header @0 (32 B),
+/// capsules u32 @32 (entries in the payload), initial_capsules u32 @36 (N₀), removed_total
+/// u32 @40 (N₀ − capsules), reserved u32 @44; 48 bytes.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("clogsim::RosterHeader")]
+pub struct RosterHeader {
+    /// Header, kind [`MessageKind::Roster`]; `step` = first step at which this roster holds.
+    pub header: Header,
+    /// Capsules present (= payload length).
+    pub capsules: u32,
+    /// N₀: capsules at the start.
+    pub initial_capsules: u32,
+    /// Capsules removed so far (N₀ − capsules).
+    pub removed_total: u32,
+    /// Always 0.
+    pub reserved: u32,
+}
+
 /// Copies `text` into a fixed NUL-padded buffer, cut at a character boundary.
 pub fn encode_message(text: &str) -> [u8; MESSAGE_LEN] {
     let mut out = [0u8; MESSAGE_LEN];
@@ -560,6 +611,9 @@ mod tests {
         assert_eq!(offset_of!(NodeHeader, arrays), 44);
         assert_eq!(size_of::<TopologyHeader>(), 64);
         assert_eq!(offset_of!(TopologyHeader, reference_area), 56);
+        assert_eq!(size_of::<RosterHeader>(), 48);
+        assert_eq!(offset_of!(RosterHeader, capsules), 32);
+        assert_eq!(offset_of!(RosterHeader, removed_total), 40);
     }
 
     #[test]

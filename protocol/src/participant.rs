@@ -61,7 +61,7 @@ pub fn receive_scene<S: iceoryx2::service::Service>(
 ) -> Result<String, SceneWaitError> {
     let started = Instant::now();
     loop {
-        wake.timed_wait(|_| {}, Duration::from_millis(200))
+        wait_for_wake(wake, Duration::from_millis(200))
             .map_err(|e| SceneWaitError::Iceoryx(format!("wait: {e:?}")))?;
         if let Some(sample) = scene
             .receive()
@@ -77,5 +77,18 @@ pub fn receive_scene<S: iceoryx2::service::Service>(
                 timeout.as_secs_f64()
             )));
         }
+    }
+}
+
+/// Blocks on `listener` until a wake-up or `timeout`; a signal that interrupts the wait (EINTR,
+/// e.g. Ctrl-C handled by the coordinator) counts as a spurious wake-up, not an error — every
+/// caller re-checks its state after waiting.
+pub fn wait_for_wake<S: iceoryx2::service::Service>(
+    listener: &iceoryx2::port::listener::Listener<S>,
+    timeout: std::time::Duration,
+) -> Result<(), iceoryx2::port::listener::ListenerWaitError> {
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(e),
     }
 }

@@ -11,7 +11,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::messages::{
     Command, FieldHeader, FluidStatus, Header, MembraneStatus, NodeHeader, PROTOCOL_VERSION,
-    TopologyHeader, Vec3,
+    RosterHeader, TopologyHeader, Vec3,
 };
 
 /// Attribute key carrying the protocol version on every service.
@@ -99,6 +99,10 @@ impl ServiceNames {
     /// Mesh topology (`[u32]` triangles with a [`TopologyHeader`]; history 1).
     pub fn membrane_topology(&self) -> String {
         format!("{}/membrane/topology", self.prefix)
+    }
+    /// Capsule roster (`[u32]` original capsule indices with a [`RosterHeader`]; history 1).
+    pub fn membrane_roster(&self) -> String {
+        format!("{}/membrane/roster", self.prefix)
     }
     /// Event: wakes the membrane (a command, the scene or fluid velocities are waiting).
     pub fn membrane_wake(&self) -> String {
@@ -286,6 +290,8 @@ pub struct MembraneServices<S: iceoryx2::service::Service> {
     pub capsules: PubSub<S, [Vec3], NodeHeader>,
     /// Mesh topology of one capsule (history 1).
     pub topology: PubSub<S, [u32], TopologyHeader>,
+    /// Capsules present, in array order (history 1).
+    pub roster: PubSub<S, [u32], RosterHeader>,
     /// Wakes the membrane.
     pub membrane_wake: event::PortFactory<S>,
     /// Wakes the coordinator (shared with the fluid).
@@ -356,12 +362,25 @@ impl<S: iceoryx2::service::Service> MembraneServices<S> {
                 .history_size(1)
                 .subscriber_max_buffer_size(1)
         );
+        let roster = pubsub!(
+            node,
+            side,
+            names.membrane_roster(),
+            |b: iceoryx2::service::builder::Builder<S>| b
+                .publish_subscribe::<[u32]>()
+                .user_header::<RosterHeader>()
+                .max_publishers(1)
+                .max_subscribers(4)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+        );
         Ok(MembraneServices {
             scene,
             command,
             status,
             capsules,
             topology,
+            roster,
             membrane_wake: event_service(node, side, names.membrane_wake())?,
             coordinator_wake: event_service(node, Side::Open, names.coordinator_wake())?,
         })

@@ -29,6 +29,37 @@ stall_timeout_s = 10.0
     }
 }
 
+/// TOML of a short channel 16 × 12 × 60 with a constriction z ∈ [20, 30) of opening D = 12
+/// (D/d = 2) and two soft capsules (r = 3, level 2) upstream of it, in a strong body force;
+/// `run` is the body of the `[run]` table.
+pub fn two_capsule_channel(name: &str, run: &str) -> String {
+    format!(
+        r#"
+name = "{name}"
+[geometry]
+length = 60
+width = 16
+height = 12
+[geometry.constriction]
+start = 20
+length = 10
+width = 12
+[fluid]
+tau = 1.0
+body_force = [0.0, 0.0, 4e-4]
+[capsules]
+count = 2
+radius = 3.0
+mesh_level = 2
+capillary_number = 0.05
+[capsules.placement]
+centres = [[7.5, 5.5, 6.0], [7.5, 5.5, 13.5]]
+[run]
+{run}
+"#
+    )
+}
+
 /// The directory holding the workspace's built executables (`target/<profile>`), found from
 /// the running test executable (`target/<profile>/deps/…`).
 pub fn bin_dir() -> PathBuf {

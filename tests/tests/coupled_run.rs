@@ -52,6 +52,7 @@ fn run(scene: &Scene, in_process: bool, dir: &std::path::Path) -> coordinator::r
         in_process,
         threads: 2,
         quiet: true,
+        run_on: false,
     };
     run_scene(scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }

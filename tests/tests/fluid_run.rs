@@ -14,6 +14,7 @@ fn run(in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary 
         in_process,
         threads: 1,
         quiet: true,
+        run_on: false,
     };
     run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }

@@ -118,6 +118,8 @@ pub struct CapsuleOutput {
     records: usize,
     /// (step, time) of the meshes written so far, in writing order.
     meshes: Vec<(u64, f64)>,
+    /// Capsules held by each mesh in `meshes` (M ≤ N).
+    mesh_capsules: Vec<usize>,
     /// Per-capsule vectors of one row (N), reused.
     row3: Vec<[f64; 3]>,
     /// Per-capsule scalars of one row (N), reused.
@@ -292,11 +294,146 @@ impl CapsuleOutput {
             series,
             records: 0,
             meshes: Vec::new(),
+            mesh_capsules: Vec::new(),
             row3: vec![[0.0; 3]; count],
             row1: vec![0.0; count],
         };
         output.flush()?;
         Ok(output)
+    }
+
+    /// Reopens the capsule output of an interrupted run to continue from step `keep_until`:
+    /// series rows and meshes of later steps are removed, the sidecar is rewritten.
+    pub fn reopen(results: &ResultsFile, keep_until: u64) -> Result<CapsuleOutput, OutputError> {
+        let path = results.path.clone();
+        let file = results.file.clone();
+        let err = OutputError::hdf5;
+        let group = file
+            .group("capsules")
+            .map_err(err(&path, "opening /capsules"))?;
+        let attr = |name: &str| -> Result<usize, OutputError> {
+            group
+                .attr(name)
+                .and_then(|a| a.read_scalar::<u64>())
+                .map(|v| v as usize)
+                .map_err(err(&path, &format!("reading /capsules attribute {name}")))
+        };
+        let (count, n, t) = (
+            attr("count")?,
+            attr("nodes_per_capsule")?,
+            attr("triangles_per_capsule")?,
+        );
+        let sg = group
+            .group("series")
+            .map_err(err(&path, "opening /capsules/series"))?;
+        let open = |name: &str| {
+            sg.dataset(name)
+                .map_err(err(&path, &format!("opening /capsules/series/{name}")))
+        };
+        let series = SeriesSets {
+            step: open("step")?,
+            time: open("time")?,
+            centroid: open("centroid")?,
+            velocity: open("velocity")?,
+            semi_axes: open("semi_axes")?,
+            taylor_deformation: open("taylor_deformation")?,
+            inclination: open("inclination")?,
+            volume_drift: open("volume_drift")?,
+            area_drift: open("area_drift")?,
+        };
+        let steps = series
+            .step
+            .read_raw::<u64>()
+            .map_err(err(&path, "reading /capsules/series/step"))?;
+        let rows = steps.iter().take_while(|&&s| s <= keep_until).count();
+        let what = "truncating /capsules/series after the checkpoint";
+        for ds in [&series.step, &series.time] {
+            ds.resize(rows).map_err(err(&path, what))?;
+        }
+        for ds in [&series.centroid, &series.velocity, &series.semi_axes] {
+            ds.resize((rows, count, 3)).map_err(err(&path, what))?;
+        }
+        for ds in [
+            &series.taylor_deformation,
+            &series.inclination,
+            &series.volume_drift,
+            &series.area_drift,
+        ] {
+            ds.resize((rows, count)).map_err(err(&path, what))?;
+        }
+        let mesh = group
+            .group("mesh")
+            .map_err(err(&path, "opening /capsules/mesh"))?;
+        let mut kept = Vec::new();
+        for name in mesh
+            .member_names()
+            .map_err(err(&path, "listing /capsules/mesh"))?
+        {
+            let Ok(step) = name.parse::<u64>() else {
+                continue;
+            };
+            if step > keep_until {
+                mesh.unlink(&name)
+                    .map_err(err(&path, &format!("removing /capsules/mesh/{name}")))?;
+                if let Ok(ids) = group.group("mesh_capsule_id")
+                    && ids.link_exists(&name)
+                {
+                    ids.unlink(&name).map_err(err(
+                        &path,
+                        &format!("removing /capsules/mesh_capsule_id/{name}"),
+                    ))?;
+                }
+                continue;
+            }
+            let ds = mesh
+                .dataset(&name)
+                .map_err(err(&path, &format!("opening /capsules/mesh/{name}")))?;
+            let time = ds
+                .attr("time")
+                .and_then(|a| a.read_scalar::<f64>())
+                .map_err(err(&path, &format!("reading /capsules/mesh/{name} time")))?;
+            let m = ds.shape().first().copied().unwrap_or(0) / n.max(1);
+            kept.push((step, time, m));
+        }
+        kept.sort_by_key(|k| k.0);
+        let output = CapsuleOutput {
+            file,
+            xmf_path: path.with_file_name(CAPSULES_XMF_NAME),
+            path,
+            count,
+            nodes_per_capsule: n,
+            total_triangles: count * t,
+            mesh,
+            series,
+            records: rows,
+            meshes: kept.iter().map(|k| (k.0, k.1)).collect(),
+            mesh_capsules: kept.iter().map(|k| k.2).collect(),
+            row3: vec![[0.0; 3]; count],
+            row1: vec![0.0; count],
+        };
+        output.flush()?;
+        if !output.meshes.is_empty() {
+            output.rewrite_xmf()?;
+        }
+        Ok(output)
+    }
+
+    /// Rewrites `capsules.xmf` for the meshes written so far.
+    fn rewrite_xmf(&self) -> Result<(), OutputError> {
+        let h5_name = self
+            .path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or(H5_NAME);
+        let text = xdmf_text(
+            h5_name,
+            self.count,
+            self.nodes_per_capsule,
+            self.total_triangles / self.count,
+            &self.meshes,
+            &self.mesh_capsules,
+        );
+        write_atomically(&self.xmf_path, &text)
     }
 
     /// Writes the node positions of all capsules at lattice step `step` and time `time`
@@ -312,15 +449,47 @@ impl CapsuleOutput {
         time: f64,
         positions: &[[f64; 3]],
     ) -> Result<(), OutputError> {
+        let all: Vec<u32> = (0..self.count as u32).collect();
+        self.write_mesh_of(step, time, positions, &all)
+    }
+
+    /// [`CapsuleOutput::write_mesh`] for the M capsules `ids` (original indices, increasing)
+    /// still simulated: `positions` holds their M·n nodes in that order. The mesh dataset gets
+    /// the u32 array attribute `capsule_ids` (M); when M < N also
+    /// `/capsules/mesh_capsule_id/<step:010>` (M·n, u32: the capsule of each node), and the
+    /// XDMF grid of this mesh takes the first M·T rows of `/capsules/triangles` (a hyperslab:
+    /// capsule k's triangles index nodes k·n … (k+1)·n − 1, which are the compacted nodes of
+    /// the k-th capsule present).
+    ///
+    /// Errors ([`OutputError::Invalid`]) as `write_mesh`, and ids not increasing or ≥ N.
+    pub fn write_mesh_of(
+        &mut self,
+        step: u64,
+        time: f64,
+        positions: &[[f64; 3]],
+        ids: &[u32],
+    ) -> Result<(), OutputError> {
         let path = &self.path;
-        let expected = self.count * self.nodes_per_capsule;
+        if ids.len() > self.count
+            || !ids.windows(2).all(|w| w[0] < w[1])
+            || ids.iter().any(|&k| k as usize >= self.count)
+        {
+            return Err(OutputError::invalid(
+                path,
+                format!(
+                    "capsule mesh of step {step}: capsule ids {ids:?} must be increasing and < {}",
+                    self.count
+                ),
+            ));
+        }
+        let expected = ids.len() * self.nodes_per_capsule;
         if positions.len() != expected {
             return Err(OutputError::invalid(
                 path,
                 format!(
                     "capsule mesh of step {step}: {} node positions given, {} capsules × {} nodes need {expected}",
                     positions.len(),
-                    self.count,
+                    ids.len(),
                     self.nodes_per_capsule
                 ),
             ));
@@ -351,20 +520,37 @@ impl CapsuleOutput {
             .map_err(err(path, &what))?;
         scalar_attr(&ds, path, "step", step)?;
         scalar_attr(&ds, path, "time", time)?;
+        ds.new_attr::<u32>()
+            .shape([ids.len()])
+            .create("capsule_ids")
+            .and_then(|a| a.as_writer().write_raw(ids))
+            .map_err(err(path, &format!("{what}: attribute capsule_ids")))?;
+        if ids.len() < self.count {
+            let group = match self.file.group("capsules/mesh_capsule_id") {
+                Ok(g) => g,
+                Err(_) => self
+                    .file
+                    .create_group("capsules/mesh_capsule_id")
+                    .map_err(err(path, "creating group /capsules/mesh_capsule_id"))?,
+            };
+            let node_ids: Vec<u32> = ids
+                .iter()
+                .flat_map(|&k| std::iter::repeat_n(k, self.nodes_per_capsule))
+                .collect();
+            group
+                .new_dataset::<u32>()
+                .shape([node_ids.len()])
+                .create(name.as_str())
+                .and_then(|d| d.as_writer().write_raw(&node_ids))
+                .map_err(err(
+                    path,
+                    &format!("writing /capsules/mesh_capsule_id/{name}"),
+                ))?;
+        }
         self.flush()?;
         self.meshes.push((step, time));
-        let h5_name = self
-            .path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or(H5_NAME);
-        let text = xdmf_text(
-            h5_name,
-            self.count * self.nodes_per_capsule,
-            self.total_triangles,
-            &self.meshes,
-        );
-        write_atomically(&self.xmf_path, &text)
+        self.mesh_capsules.push(ids.len());
+        self.rewrite_xmf()
     }
 
     /// Appends one row — lattice step `step`, time `time` (lattice time steps) and the
@@ -619,13 +805,16 @@ fn append1<T: hdf5::H5Type>(
         .map_err(OutputError::hdf5(path, what))
 }
 
-/// The XDMF 3 document for the capsule `meshes` ((step, time) pairs) stored in `h5_name`: a
-/// temporal collection of uniform grids, `total_triangles` triangles over `total_nodes` nodes.
+/// The XDMF 3 document for the capsule `meshes` ((step, time) pairs, holding
+/// `mesh_capsules[i]` of the `count` capsules) stored in `h5_name`: a temporal collection of
+/// uniform grids of M·`triangles` triangles over M·`nodes` nodes each.
 fn xdmf_text(
     h5_name: &str,
-    total_nodes: usize,
-    total_triangles: usize,
+    count: usize,
+    nodes: usize,
+    triangles: usize,
     meshes: &[(u64, f64)],
+    mesh_capsules: &[usize],
 ) -> String {
     let h5 = escape(h5_name);
     let mut s = String::from(concat!(
@@ -635,19 +824,39 @@ fn xdmf_text(
         "  <Domain>\n",
         "    <Grid Name=\"capsules\" GridType=\"Collection\" CollectionType=\"Temporal\">\n",
     ));
-    for &(step, time) in meshes {
+    let all_triangles = count * triangles;
+    for (&(step, time), &m) in meshes.iter().zip(mesh_capsules) {
         let name = mesh_name(step);
+        let (total_nodes, total_triangles) = (m * nodes, m * triangles);
+        let (triangle_item, ids) = if m == count {
+            (
+                format!(
+                    r#"<DataItem Dimensions="{total_triangles} 3" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/triangles</DataItem>"#
+                ),
+                format!("{h5}:/capsules/capsule_id"),
+            )
+        } else {
+            (
+                format!(
+                    r#"<DataItem ItemType="HyperSlab" Dimensions="{total_triangles} 3" Type="HyperSlab">
+            <DataItem Dimensions="3 2" Format="XML">0 0 1 1 {total_triangles} 3</DataItem>
+            <DataItem Dimensions="{all_triangles} 3" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/triangles</DataItem>
+          </DataItem>"#
+                ),
+                format!("{h5}:/capsules/mesh_capsule_id/{name}"),
+            )
+        };
         s.push_str(&format!(
             r#"      <Grid Name="capsules_{name}" GridType="Uniform">
         <Time Value="{time}"/>
         <Topology TopologyType="Triangle" NumberOfElements="{total_triangles}">
-          <DataItem Dimensions="{total_triangles} 3" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/triangles</DataItem>
+          {triangle_item}
         </Topology>
         <Geometry GeometryType="XYZ">
           <DataItem Dimensions="{total_nodes} 3" NumberType="Float" Precision="8" Format="HDF">{h5}:/capsules/mesh/{name}</DataItem>
         </Geometry>
         <Attribute Name="capsule" AttributeType="Scalar" Center="Node">
-          <DataItem Dimensions="{total_nodes}" NumberType="UInt" Precision="4" Format="HDF">{h5}:/capsules/capsule_id</DataItem>
+          <DataItem Dimensions="{total_nodes}" NumberType="UInt" Precision="4" Format="HDF">{ids}</DataItem>
         </Attribute>
       </Grid>
 "#

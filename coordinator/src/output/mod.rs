@@ -2,11 +2,13 @@
 //! the capsules).
 
 mod capsules;
+mod clogging;
 mod results_file;
 mod xdmf;
 
 pub use capsules::{
     CAPSULES_XMF_NAME, CapsuleLayout, CapsuleOutput, CapsuleSeries, read_capsule_series,
 };
+pub use clogging::{ClogLayout, ClogOutput};
 pub use results_file::{OutputError, ResultsFile, StatusRecord, read_timeseries};
 pub use xdmf::write_xdmf;

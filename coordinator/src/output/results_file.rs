@@ -190,6 +190,93 @@ impl ResultsFile {
         Ok(results)
     }
 
+    /// Reopens `DIR/results.h5` of an interrupted run to continue it from step `keep_until`
+    /// (`clogsim resume`): every `/timeseries` row of a later step and every field snapshot of a
+    /// later step is removed (they were written after the checkpoint the run resumes from), the
+    /// sidecar is rewritten, and appending goes on from there.
+    pub fn reopen(dir: &Path, keep_until: u64) -> Result<ResultsFile, OutputError> {
+        let path = dir.join(H5_NAME);
+        let err = OutputError::hdf5;
+        let file = File::open_rw(&path).map_err(err(&path, "opening for resuming"))?;
+        let ts = file
+            .group("timeseries")
+            .map_err(err(&path, "opening /timeseries"))?;
+        let open = |name: &str| {
+            ts.dataset(name)
+                .map_err(err(&path, &format!("opening /timeseries/{name}")))
+        };
+        let series = Series {
+            step: open("step")?,
+            mass: open("mass")?,
+            max_speed: open("max_speed")?,
+            flow_rate: open("flow_rate")?,
+            wall_seconds: open("wall_seconds")?,
+        };
+        let steps = series
+            .step
+            .read_raw::<u64>()
+            .map_err(err(&path, "reading /timeseries/step"))?;
+        let records = steps.iter().take_while(|&&s| s <= keep_until).count();
+        for ds in [
+            &series.step,
+            &series.mass,
+            &series.max_speed,
+            &series.flow_rate,
+            &series.wall_seconds,
+        ] {
+            ds.resize(records)
+                .map_err(err(&path, "truncating /timeseries after the checkpoint"))?;
+        }
+        let fields = file
+            .group("fields")
+            .map_err(err(&path, "opening /fields"))?;
+        let mut snapshots = Vec::new();
+        let mut field_dims = None;
+        for name in fields
+            .member_names()
+            .map_err(err(&path, "listing /fields"))?
+        {
+            let Some(step) = name
+                .strip_prefix("step_")
+                .and_then(|d| d.parse::<u64>().ok())
+            else {
+                continue;
+            };
+            if step > keep_until {
+                fields
+                    .unlink(&name)
+                    .map_err(err(&path, &format!("removing /fields/{name}")))?;
+                continue;
+            }
+            if field_dims.is_none() {
+                let shape = fields
+                    .dataset(&format!("{name}/density"))
+                    .map_err(err(&path, &format!("opening /fields/{name}/density")))?
+                    .shape();
+                if let [nz, ny, nx] = shape[..] {
+                    field_dims = Some([nx, ny, nz]);
+                }
+            }
+            snapshots.push(step);
+        }
+        snapshots.sort_unstable();
+        let results = ResultsFile {
+            file,
+            xmf_path: dir.join(XMF_NAME),
+            path,
+            series,
+            fields,
+            records,
+            snapshots,
+            field_dims,
+        };
+        if let Some(dims) = results.field_dims {
+            write_xdmf(&results.xmf_path, H5_NAME, dims, &results.snapshots)?;
+        }
+        results.flush()?;
+        Ok(results)
+    }
+
     /// Appends one record to the resizable, chunked 1-D datasets /timeseries/step (u64), /timeseries/mass, /timeseries/max_speed,
     /// /timeseries/flow_rate, /timeseries/wall_seconds (f64). Flushes the file afterwards (the file must stay valid/readable if the
     /// process is killed later).

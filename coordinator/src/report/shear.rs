@@ -105,6 +105,7 @@ mesh_level = {l}
 model = "neo-hookean"
 shear_modulus = {ks:e}
 bending_ratio = {b:?}
+outlet = "periodic"
 [capsules.placement]
 centres = [[{c:?}, {c:?}, {c:?}]]
 [run]
@@ -202,6 +203,7 @@ pub fn run_shear_case(
         in_process: true,
         threads,
         quiet: true,
+        run_on: false,
     };
     let t = Instant::now();
     let summary = run_scene(&scene, &opts).map_err(|e| ReportError::Run {

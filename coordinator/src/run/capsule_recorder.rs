@@ -12,7 +12,8 @@ use protocol::messages::MembraneStatus;
 use protocol::scene::Scene;
 
 use super::RunError;
-use super::membrane_link::Topology;
+use super::bookkeeping::RecorderTotals;
+use super::membrane_link::{Roster, Topology};
 use crate::output::{CapsuleLayout, CapsuleOutput, ResultsFile};
 
 /// Flow direction (z).
@@ -25,6 +26,8 @@ pub struct CapsuleRecorder {
     topology: Topology,
     output: CapsuleOutput,
     observables: Vec<CapsuleObservables>,
+    /// Original indices of the capsules present, in array order (the membrane's roster).
+    present: Vec<u32>,
     /// Latest observables per capsule (for summaries and reports).
     pub latest_step: u64,
     /// Seconds the membrane reported computing, summed.
@@ -38,11 +41,13 @@ pub struct CapsuleRecorder {
 }
 
 impl CapsuleRecorder {
-    /// Sets up the capsule output for `topology` (checked against the scene's capsule count).
+    /// Sets up the capsule output for `topology` (checked against the scene's capsule count);
+    /// with `resume_step`, reopens the output of the interrupted run instead.
     pub fn new(
         topology: Topology,
         scene: &Scene,
         results: &ResultsFile,
+        resume_step: Option<u64>,
     ) -> Result<CapsuleRecorder, RunError> {
         let expected = scene.capsules.as_ref().map_or(0, |c| c.count);
         if topology.capsules != expected {
@@ -53,15 +58,19 @@ impl CapsuleRecorder {
                 ),
             });
         }
-        let output = results.capsule_output(&CapsuleLayout {
-            count: topology.capsules,
-            nodes_per_capsule: topology.nodes_per_capsule,
-            triangles: &topology.triangles,
-            reference_volume: topology.reference_volume,
-            reference_area: topology.reference_area,
-        })?;
+        let output = match resume_step {
+            Some(step) => CapsuleOutput::reopen(results, step)?,
+            None => results.capsule_output(&CapsuleLayout {
+                count: topology.capsules,
+                nodes_per_capsule: topology.nodes_per_capsule,
+                triangles: &topology.triangles,
+                reference_volume: topology.reference_volume,
+                reference_area: topology.reference_area,
+            })?,
+        };
         Ok(CapsuleRecorder {
             observables: vec![CapsuleObservables::absent(); topology.capsules],
+            present: (0..topology.capsules as u32).collect(),
             topology,
             output,
             latest_step: 0,
@@ -77,7 +86,22 @@ impl CapsuleRecorder {
         &self.topology
     }
 
-    /// Records the snapshot of `step`: observables always, the mesh if `mesh`.
+    /// Takes a new roster (capsules removed at the outlet).
+    pub fn set_roster(&mut self, roster: Roster) {
+        self.present = roster.ids;
+    }
+
+    /// Centroid z of every capsule (original index) at the last record; `None` for a capsule
+    /// no longer simulated.
+    pub fn centroid_z(&self) -> Vec<Option<f64>> {
+        self.observables
+            .iter()
+            .map(|o| Some(o.centroid[2]).filter(|z| z.is_finite()))
+            .collect()
+    }
+
+    /// Records the snapshot of `step` (the nodes of the capsules present, in roster order):
+    /// observables always, the mesh if `mesh`.
     pub fn record(
         &mut self,
         step: u64,
@@ -86,12 +110,24 @@ impl CapsuleRecorder {
         mesh: bool,
     ) -> Result<(), RunError> {
         let npc = self.topology.nodes_per_capsule;
-        for (k, (o, (x, u))) in self
-            .observables
-            .iter_mut()
+        if positions.len() != self.present.len() * npc {
+            return Err(RunError::Missing {
+                what: format!(
+                    "a capsule snapshot of step {step} for the {} capsules of the roster: it holds {} nodes of {npc} per capsule",
+                    self.present.len(),
+                    positions.len()
+                ),
+            });
+        }
+        for o in self.observables.iter_mut() {
+            *o = CapsuleObservables::absent();
+        }
+        for (&k, (x, u)) in self
+            .present
+            .iter()
             .zip(positions.chunks(npc).zip(velocities.chunks(npc)))
-            .enumerate()
         {
+            let o = &mut self.observables[k as usize];
             *o = capsule_observables(
                 x,
                 u,
@@ -109,10 +145,29 @@ impl CapsuleRecorder {
         self.output
             .append_observables(step, time, &self.observables)?;
         if mesh {
-            self.output.write_mesh(step, time, positions)?;
+            self.output
+                .write_mesh_of(step, time, positions, &self.present)?;
         }
         self.latest_step = step;
         Ok(())
+    }
+
+    /// The running totals (for a checkpoint).
+    pub fn totals(&self) -> RecorderTotals {
+        RecorderTotals {
+            compute_seconds: self.compute_seconds,
+            wait_seconds: self.wait_seconds,
+            max_volume_drift: self.max_volume_drift,
+            min_gap: self.min_gap.is_finite().then_some(self.min_gap),
+        }
+    }
+
+    /// Continues from the totals of a checkpoint.
+    pub fn set_totals(&mut self, t: &RecorderTotals) {
+        self.compute_seconds = t.compute_seconds;
+        self.wait_seconds = t.wait_seconds;
+        self.max_volume_drift = t.max_volume_drift;
+        self.min_gap = t.min_gap.unwrap_or(f64::INFINITY);
     }
 
     /// Adds the figures of a membrane status.

@@ -6,7 +6,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::messages::{
-    Command, MembraneStatus, MessageKind, NodeHeader, TopologyHeader, Vec3, as_triples,
+    Command, MembraneStatus, MessageKind, NodeHeader, RosterHeader, TopologyHeader, Vec3,
+    as_triples,
 };
 use protocol::services::{EVENT_MESSAGE, ExchangeServices, MembraneServices, Side};
 
@@ -46,6 +47,16 @@ pub struct MembraneLink<S: iceoryx2::service::Service> {
     _exchange: ExchangeServices<S>,
     capsules: Subscriber<S, [Vec3], NodeHeader>,
     topology: Subscriber<S, [u32], TopologyHeader>,
+    roster: Subscriber<S, [u32], RosterHeader>,
+}
+
+/// The capsules present from step `step` on, by original index, in array order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Roster {
+    /// First step at which it holds.
+    pub step: u64,
+    /// Original capsule indices (0 … N₀ − 1).
+    pub ids: Vec<u32>,
 }
 
 impl<S: iceoryx2::service::Service> MembraneLink<S> {
@@ -86,6 +97,11 @@ impl<S: iceoryx2::service::Service> MembraneLink<S> {
             .subscriber_builder()
             .create()
             .map_err(svc("membrane/topology", "create subscriber"))?;
+        let roster = services
+            .roster
+            .subscriber_builder()
+            .create()
+            .map_err(svc("membrane/roster", "create subscriber"))?;
         Ok((
             MembraneLink {
                 run_id,
@@ -93,6 +109,7 @@ impl<S: iceoryx2::service::Service> MembraneLink<S> {
                 _exchange: exchange,
                 capsules,
                 topology,
+                roster,
             },
             ports,
         ))
@@ -142,6 +159,48 @@ impl<S: iceoryx2::service::Service> MembraneLink<S> {
             reference_volume: h.reference_volume,
             reference_area: h.reference_area,
         })
+    }
+
+    /// The newest roster the membrane published, if one came since the last call; checked
+    /// against the initial count N₀ (ids distinct, increasing and < N₀).
+    pub fn take_roster(&mut self, initial: usize) -> Result<Option<Roster>, RunError> {
+        let mut newest = None;
+        while let Some(sample) = self
+            .roster
+            .receive()
+            .map_err(svc("membrane/roster", "receive"))?
+        {
+            let h = *sample.user_header();
+            h.header
+                .check(MessageKind::Roster, self.run_id)
+                .map_err(|source| RunError::Protocol {
+                    peer: "membrane".into(),
+                    source,
+                })?;
+            let ids = sample.payload();
+            let valid = ids.len() == h.capsules as usize
+                && h.initial_capsules as usize == initial
+                && h.removed_total as usize + ids.len() == initial
+                && ids.windows(2).all(|w| w[0] < w[1])
+                && ids.iter().all(|&k| (k as usize) < initial);
+            if !valid {
+                return Err(RunError::Missing {
+                    what: format!(
+                        "a valid capsule roster at step {}: got {} ids (header: {} present, {} initial, {} removed) for {initial} capsules; ids must be increasing and < {initial}",
+                        h.header.step,
+                        ids.len(),
+                        h.capsules,
+                        h.initial_capsules,
+                        h.removed_total
+                    ),
+                });
+            }
+            newest = Some(Roster {
+                step: h.header.step,
+                ids: ids.to_vec(),
+            });
+        }
+        Ok(newest)
     }
 
     /// Takes the capsule snapshot of `step` (sent before the status that announced it) and

@@ -4,13 +4,16 @@
 //! Step sequence with the fluid participant (see docs/PROTOCOL.md):
 //! hello → scene → ready → (advance to step n → [fields] → advanced)* → stop → stopped.
 
+mod bookkeeping;
 mod capsule_recorder;
 mod fluid_link;
+pub mod interrupt;
 mod membrane_link;
 mod participant;
 pub mod peer;
 mod progress;
 mod status_port;
+mod summary_file;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -18,18 +21,22 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use protocol::messages::{
     Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS, FluidStatus, HeaderError, MembraneStatus,
-    PROTOCOL_VERSION, ParticipantState,
+    PROTOCOL_VERSION, ParticipantState, decode_message,
 };
 use protocol::scene::{Derived, Scene, scene_to_toml};
 use protocol::services::{ServiceError, make_node};
 
-use crate::output::{OutputError, ResultsFile, StatusRecord};
+use crate::clog::ClogWatch;
+use crate::output::{ClogLayout, OutputError, ResultsFile, StatusRecord};
+use bookkeeping::Bookkeeping;
+pub use bookkeeping::checkpoint_dir;
 use capsule_recorder::CapsuleRecorder;
 use fluid_link::FluidLink;
 use membrane_link::MembraneLink;
 use participant::{Participant, wait_all};
 use peer::{Peer, find_executable};
 use progress::Progress;
+pub use summary_file::{SUMMARY_NAME, write_summary};
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
@@ -111,6 +118,8 @@ pub struct RunOptions {
     pub threads: usize,
     /// No progress bar.
     pub quiet: bool,
+    /// Keep running after the clog state is decided (until the step limit).
+    pub run_on: bool,
 }
 
 /// What a finished run reports.
@@ -134,11 +143,42 @@ pub struct RunSummary {
     pub reason: String,
     /// results.h5.
     pub results: PathBuf,
+    /// Escapees and the clog decision (scenes with capsules and a constriction).
+    pub clog: Option<ClogSummary>,
+    /// Name and version each participant announced in its `hello`.
+    pub participants: Vec<String>,
+    /// Stopped by Ctrl-C or SIGTERM after writing a checkpoint (`clogsim resume` continues).
+    pub interrupted: bool,
+    /// Step of the last checkpoint written, if any.
+    pub checkpoint_step: Option<u64>,
+}
+
+/// Escapees and the clog state at the end of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClogSummary {
+    /// `evacuated`, `clogged` or `undecided`.
+    pub state: String,
+    /// Why it was decided (or why not).
+    pub reason: String,
+    /// Step of the decision.
+    pub decided_step: Option<u64>,
+    /// T_evac (steps), if evacuated.
+    pub evacuation_step: Option<u64>,
+    /// N(t) at the end.
+    pub escapees: usize,
+    /// N.
+    pub capsules: usize,
+    /// Escape step per capsule (original index).
+    pub escape_steps: Vec<Option<u64>>,
+    /// Blockages: (start, end, length in t_c); end `None` if still blocked.
+    pub blockages: Vec<(u64, Option<u64>, f64)>,
+    /// τ: flow-through times of the opening over the run.
+    pub flow_throughs: f64,
 }
 
 /// Where the time of a run went, in seconds summed over all steps, as the participants measured
 /// it. Fluid compute = LBM + IBM; the rest of the wall time is exchange, waiting and output.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TimeSplit {
     /// Fluid: stream–collide (compute minus IBM).
     pub lbm: f64,
@@ -210,10 +250,49 @@ impl Role {
 /// Runs a validated scene: the fluid alone, or (with `[capsules]`) the fluid and the membrane
 /// in lockstep.
 pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary, RunError> {
+    run_scene_from(scene, opts, None)
+}
+
+/// Continues the run whose output directory is `opts.out_dir` from its last checkpoint
+/// (`clogsim resume DIR`); `steps` raises (or lowers) the step limit. The participants get the
+/// scene text they had; the result is bit-identical to a run that was never interrupted.
+pub fn resume_run(opts: &RunOptions, steps: Option<u64>) -> Result<RunSummary, RunError> {
+    let book = Bookkeeping::read(&opts.out_dir)?;
+    let mut scene = protocol::scene::parse_scene(
+        &book.scene,
+        &checkpoint_dir(&opts.out_dir)
+            .join(bookkeeping::BOOKKEEPING_NAME)
+            .display()
+            .to_string(),
+        "scene",
+        &[],
+    )
+    .map_err(|e| RunError::Missing {
+        what: format!("a valid scene in the checkpoint: {e}"),
+    })?;
+    if let Some(n) = steps {
+        scene.run.steps = n;
+    }
+    if scene.run.steps <= book.step {
+        return Err(RunError::Missing {
+            what: format!(
+                "steps to run: the checkpoint is at step {}, the step limit is {} (raise it with --steps)",
+                book.step, scene.run.steps
+            ),
+        });
+    }
+    run_scene_from(&scene, opts, Some(book))
+}
+
+fn run_scene_from(
+    scene: &Scene,
+    opts: &RunOptions,
+    resume: Option<Bookkeeping>,
+) -> Result<RunSummary, RunError> {
     let run_id = new_run_id();
     let threads = opts.threads;
     if opts.in_process {
-        run_with::<local::Service>(scene, opts, run_id, move |role| {
+        run_with::<local::Service>(scene, opts, run_id, resume, move |role| {
             let startup_timeout = Duration::from_secs(60);
             Ok(match role {
                 Role::Fluid => Peer::thread("fluid (in-process)", move |cancel| {
@@ -249,7 +328,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary, RunErro
             "--coordinator-pid".to_owned(),
             std::process::id().to_string(),
         ];
-        run_with::<ipc::Service>(scene, opts, run_id, move |role| {
+        run_with::<ipc::Service>(scene, opts, run_id, resume, move |role| {
             let (name, env) = role.executable();
             let exe = find_executable(name, env).map_err(|detail| RunError::Launch {
                 peer: name.into(),
@@ -267,34 +346,81 @@ fn run_with<S: iceoryx2::service::Service>(
     scene: &Scene,
     opts: &RunOptions,
     run_id: u64,
+    resume: Option<Bookkeeping>,
     launch: impl Fn(Role) -> Result<Peer, RunError>,
 ) -> Result<RunSummary, RunError> {
-    let toml = scene_to_toml(scene);
     std::fs::create_dir_all(&opts.out_dir).map_err(|source| OutputError::Io {
         path: opts.out_dir.clone(),
         what: "creating the output directory".into(),
         source,
     })?;
+    let out_dir = opts
+        .out_dir
+        .canonicalize()
+        .map_err(|source| OutputError::Io {
+            path: opts.out_dir.clone(),
+            what: "resolving the output directory".into(),
+            source,
+        })?;
+    // The participants learn where checkpoints go from run.output (an absolute path); a resumed
+    // run gives them the very text of the first run (their checkpoints carry its hash).
+    let toml = match &resume {
+        Some(b) => b.scene.clone(),
+        None => {
+            let mut sent = scene.clone();
+            sent.run.output = Some(out_dir.display().to_string());
+            scene_to_toml(&sent)
+        }
+    };
     let derived = Derived::of(scene);
-    let mut results = ResultsFile::create(
-        &opts.out_dir,
+    let mut results = match &resume {
+        Some(b) => {
+            let mut r = ResultsFile::reopen(&opts.out_dir, b.step)?;
+            r.set_attribute("run_state", "running")?;
+            r.set_attribute("resumed_from_step", &b.step.to_string())?;
+            r
+        }
+        None => ResultsFile::create(
+            &opts.out_dir,
+            &toml,
+            &[
+                ("run_id", format!("{run_id:016x}")),
+                ("run_state", "running".into()),
+                (
+                    "mode",
+                    if opts.in_process {
+                        "in-process".into()
+                    } else {
+                        "processes".into()
+                    },
+                ),
+                ("derived", derived.to_string()),
+                (
+                    "capillary_number",
+                    derived
+                        .capillary_number
+                        .map_or("nan".into(), |v| format!("{v:e}")),
+                ),
+                (
+                    "shear_modulus",
+                    derived
+                        .shear_modulus
+                        .map_or("nan".into(), |v| format!("{v:e}")),
+                ),
+            ],
+        )?,
+    };
+    let outcome = supervise::<S>(
+        scene,
+        opts,
+        run_id,
         &toml,
-        &[
-            ("run_id", format!("{run_id:016x}")),
-            ("run_state", "running".into()),
-            (
-                "mode",
-                if opts.in_process {
-                    "in-process".into()
-                } else {
-                    "processes".into()
-                },
-            ),
-            ("derived", derived.to_string()),
-        ],
-    )?;
-    let outcome = supervise::<S>(scene, opts, run_id, &toml, &mut results, launch);
+        &mut results,
+        resume.as_ref(),
+        launch,
+    );
     let state = match &outcome {
+        Ok(s) if s.interrupted => format!("interrupted: {}", s.reason),
         Ok(s) => format!("completed: {}", s.reason),
         Err(e) => format!("failed: {e}"),
     };
@@ -304,6 +430,12 @@ fn run_with<S: iceoryx2::service::Service>(
             return Err(e.into());
         }
         tracing::error!("could not record the run state: {e}");
+    }
+    if let Err(e) = write_summary(&opts.out_dir, scene, run_id, &outcome, &[]) {
+        if outcome.is_ok() {
+            return Err(e.into());
+        }
+        tracing::error!("could not write the summary: {e}");
     }
     outcome
 }
@@ -350,6 +482,7 @@ fn supervise<S: iceoryx2::service::Service>(
     run_id: u64,
     toml: &str,
     results: &mut ResultsFile,
+    resume: Option<&Bookkeeping>,
     launch: impl Fn(Role) -> Result<Peer, RunError>,
 ) -> Result<RunSummary, RunError> {
     let node = make_node::<S>(&format!("clogsim-{run_id:016x}"))?;
@@ -393,6 +526,7 @@ fn supervise<S: iceoryx2::service::Service>(
         scene,
         opts,
         toml,
+        resume,
         results,
         &mut link,
         &mut fluid,
@@ -417,6 +551,7 @@ fn drive<S: iceoryx2::service::Service>(
     scene: &Scene,
     opts: &RunOptions,
     toml: &str,
+    resume: Option<&Bookkeeping>,
     results: &mut ResultsFile,
     link: &mut FluidLink<S>,
     fluid: &mut FluidParticipant<S>,
@@ -431,6 +566,18 @@ fn drive<S: iceoryx2::service::Service>(
         m.expect(ParticipantState::Hello, None);
     }
     wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
+    let mut participants = vec![
+        fluid
+            .got
+            .map_or_else(String::new, |s| decode_message(&s.message)),
+    ];
+    if let Some(m) = membrane.as_ref() {
+        participants.push(
+            m.got
+                .map_or_else(String::new, |s| decode_message(&s.message)),
+        );
+    }
+    results.set_attribute("participants", &participants.join("; "))?;
     link.send_scene(toml)?;
     fluid.expect(ParticipantState::Ready, None);
     fluid.wake()?;
@@ -441,22 +588,83 @@ fn drive<S: iceoryx2::service::Service>(
     wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
     let fluid_nodes = fluid.got.map_or(0, |s| s.fluid_nodes);
     let mut capsules = match membrane_link.as_mut() {
-        Some(l) => Some(CapsuleRecorder::new(l.take_topology()?, scene, results)?),
+        Some(l) => {
+            let mut c =
+                CapsuleRecorder::new(l.take_topology()?, scene, results, resume.map(|b| b.step))?;
+            let n0 = c.topology().capsules;
+            let roster = l.take_roster(n0)?.ok_or_else(|| RunError::Missing {
+                what: "the membrane's capsule roster (membrane/roster, sent before `ready`)".into(),
+            })?;
+            c.set_roster(roster);
+            Some(c)
+        }
         None => None,
     };
+    let mut watch = capsules.as_ref().and_then(|_| ClogWatch::for_scene(scene));
+    if let (Some(w), Some(b)) = (watch.as_mut(), resume)
+        && let Some(saved) = &b.watch
+    {
+        *w = saved.clone();
+    }
+    let mut clog_out = match &watch {
+        Some(_) if resume.is_some() => Some(crate::output::ClogOutput::reopen(
+            results,
+            resume.map_or(0, |b| b.step),
+        )?),
+        Some(_) => {
+            let d = Derived::of(scene);
+            let c = &scene.run.clog;
+            Some(results.clog_output(&ClogLayout {
+                capsules: scene.capsules.as_ref().map_or(0, |c| c.count),
+                exit_z: d.exit_z.unwrap_or(f64::NAN),
+                opening_volume: d.opening_volume.unwrap_or(f64::NAN),
+                window: c.window,
+                blockage: c.blockage,
+                progress: c.progress,
+            })?)
+        }
+        None => None,
+    };
+    if watch.is_some() && resume.is_none() {
+        results.set_attribute("clog_state", "running")?;
+    }
+    let stop_when_decided = scene.run.clog.stop_when_decided && !opts.run_on;
 
     let run = &scene.run;
     let total = run.steps;
-    let mut progress = Progress::new(total, opts.quiet);
+    let start_step = resume.map_or(0, |b| b.step);
+    let mut progress = Progress::new(start_step, total, opts.quiet);
     let started = Instant::now();
-    let mut step = 0u64;
-    let mut compute_seconds = 0.0;
-    let mut split = TimeSplit::default();
+    let earlier_wall = resume.map_or(0.0, |b| b.wall_seconds);
+    let mut step = start_step;
+    let mut compute_seconds = resume.map_or(0.0, |b| b.compute_seconds);
+    let mut split = resume.map_or_else(TimeSplit::default, |b| b.split);
+    let mut decision_reported = resume.is_some_and(|b| b.decision_reported);
+    let mut checkpoint_step = None;
+    let mut interrupted = false;
     let mut previous: Option<StatusRecord> = None;
     let mut fields_at: Option<u64> = None;
     let mut last: StatusRecord;
     let reason;
-    if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
+    let mut decided: Option<String> = None;
+    if let Some(b) = resume {
+        // Both participants load their checkpoint of step b.step.
+        fluid.send(Action::Restore, b.step, 0)?;
+        if let Some(m) = membrane.as_mut() {
+            m.send(Action::Restore, b.step, 0)?;
+        }
+        wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+        if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
+            let n0 = c.topology().capsules;
+            if let Some(r) = l.take_roster(n0)? {
+                c.set_roster(r);
+            }
+            if let Some(t) = &b.recorder {
+                c.set_totals(t);
+            }
+        }
+        tracing::info!(step = b.step, "resumed from the checkpoint");
+    } else if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
         // The initial shapes: ask for a snapshot of step 0 (an advance to the current step).
         membrane
             .as_mut()
@@ -468,6 +676,10 @@ fn drive<S: iceoryx2::service::Service>(
         wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
+        if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
+            let rec = w.observe(0, 0.0, &c.centroid_z());
+            o.append(&rec, w.escape_steps(), w.blockages())?;
+        }
     }
     loop {
         let next_status = (step / run.status_interval + 1) * run.status_interval;
@@ -477,7 +689,14 @@ fn drive<S: iceoryx2::service::Service>(
         let next_mesh = step
             .checked_div(run.mesh_interval)
             .map_or(u64::MAX, |k| (k + 1) * run.mesh_interval);
-        let target = next_status.min(next_field).min(next_mesh).min(total);
+        let next_checkpoint = step
+            .checked_div(run.checkpoint_interval)
+            .map_or(u64::MAX, |k| (k + 1) * run.checkpoint_interval);
+        let target = next_status
+            .min(next_field)
+            .min(next_mesh)
+            .min(next_checkpoint)
+            .min(total);
         let periodic_fields = run.field_interval > 0 && target % run.field_interval == 0;
         let want_fields = periodic_fields || (target == total && run.final_fields);
         let want_mesh =
@@ -522,20 +741,44 @@ fn drive<S: iceoryx2::service::Service>(
                     ),
                 });
             }
-            let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
-            l.take_capsules(step, n, npc, |x, u| c.record(step, x, u, want_mesh))?;
+            let n0 = c.topology().capsules;
+            if let Some(r) = l.take_roster(n0)? {
+                c.set_roster(r);
+            }
+            let npc = c.topology().nodes_per_capsule;
+            l.take_capsules(step, n0, npc, |x, u| c.record(step, x, u, want_mesh))?;
             c.note_status(&ms);
             health = format!(
                 "  ΔV/V₀ ≤ {:.1e}  gap ≥ {:.2}",
                 ms.max_volume_drift, ms.min_gap
             );
+            if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
+                let was_decided = w.decision().is_some();
+                let rec = w.observe(step, s.flow_rate, &c.centroid_z());
+                o.append(&rec, w.escape_steps(), w.blockages())?;
+                health = format!(
+                    "  N = {}/{n0}  τ = {:.2} t_c (still {:.2})  {}{health}",
+                    rec.escapees,
+                    rec.flow_throughs,
+                    rec.since_progress,
+                    w.state().name()
+                );
+                if let (false, Some(d)) = (was_decided || decision_reported, w.decision()) {
+                    tracing::info!(step, state = d.state.name(), "{}", d.reason);
+                    write_clog_attributes(results, w)?;
+                    decision_reported = true;
+                    if stop_when_decided {
+                        decided = Some(d.reason.clone());
+                    }
+                }
+            }
         }
         let record = StatusRecord {
             step,
             mass: s.mass,
             max_speed: s.max_speed,
             flow_rate: s.flow_rate,
-            wall_seconds: started.elapsed().as_secs_f64(),
+            wall_seconds: earlier_wall + started.elapsed().as_secs_f64(),
         };
         results.append_status(&record)?;
         last = record;
@@ -545,6 +788,45 @@ fn drive<S: iceoryx2::service::Service>(
                 record.flow_rate, record.max_speed
             )
         });
+        let interrupt = interrupt::requested();
+        if (run.checkpoint_interval > 0 && step % run.checkpoint_interval == 0) || interrupt {
+            fluid.send(Action::Checkpoint, step, 0)?;
+            if let Some(m) = membrane.as_mut() {
+                m.send(Action::Checkpoint, step, 0)?;
+            }
+            wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+            Bookkeeping {
+                version: bookkeeping::BOOKKEEPING_VERSION,
+                step,
+                run_id: format!("{run_id:016x}"),
+                scene: toml.to_owned(),
+                watch: watch.clone(),
+                decision_reported,
+                split: TimeSplit {
+                    membrane: capsules.as_ref().map_or(0.0, |c| c.compute_seconds),
+                    membrane_wait: capsules.as_ref().map_or(0.0, |c| c.wait_seconds),
+                    ..split
+                },
+                compute_seconds,
+                wall_seconds: earlier_wall + started.elapsed().as_secs_f64(),
+                recorder: capsules.as_ref().map(|c| c.totals()),
+            }
+            .write(&opts.out_dir)?;
+            checkpoint_step = Some(step);
+            tracing::info!(step, "checkpoint written");
+        }
+        if interrupt {
+            interrupted = true;
+            reason = format!(
+                "interrupted at step {step}; checkpoint written: continue with `clogsim resume {}`",
+                opts.out_dir.display()
+            );
+            break;
+        }
+        if let Some(why) = decided.take() {
+            reason = format!("decided at step {step}: {why}");
+            break;
+        }
         if step >= total {
             reason = format!("step limit {total} reached");
             break;
@@ -573,7 +855,7 @@ fn drive<S: iceoryx2::service::Service>(
         previous = Some(record);
     }
     progress.finish();
-    let wall_seconds = started.elapsed().as_secs_f64();
+    let wall_seconds = earlier_wall + started.elapsed().as_secs_f64();
     fluid.send(Action::Stop, step, 0)?;
     if let Some(m) = membrane.as_mut() {
         m.send(Action::Stop, step, 0)?;
@@ -596,6 +878,13 @@ fn drive<S: iceoryx2::service::Service>(
         split.membrane = c.compute_seconds;
         split.membrane_wait = c.wait_seconds;
     }
+    let clog = match &watch {
+        Some(w) => {
+            write_clog_attributes(results, w)?;
+            Some(clog_summary(w))
+        }
+        None => None,
+    };
     Ok(RunSummary {
         run_id,
         steps: step,
@@ -606,7 +895,52 @@ fn drive<S: iceoryx2::service::Service>(
         last,
         reason,
         results: results.path().to_path_buf(),
+        clog,
+        participants,
+        interrupted,
+        checkpoint_step,
     })
+}
+
+/// The summary of a clog watch.
+fn clog_summary(w: &ClogWatch) -> ClogSummary {
+    let d = w.decision();
+    ClogSummary {
+        state: w.state().name().into(),
+        reason: d.map_or_else(
+            || "not decided: no evacuation and no blockage outlasting the window before the run ended".into(),
+            |d| d.reason.clone(),
+        ),
+        decided_step: d.map(|d| d.step),
+        evacuation_step: w.evacuation_step(),
+        escapees: w.escapees(),
+        capsules: w.escape_steps().len(),
+        escape_steps: w.escape_steps().to_vec(),
+        blockages: w
+            .blockages()
+            .iter()
+            .map(|b| (b.start_step, b.end_step, b.flow_throughs))
+            .collect(),
+        flow_throughs: w.flow_throughs(),
+    }
+}
+
+/// Root attributes of the clog state: `clog_state`, `clog_reason`, `clog_decided_step`,
+/// `t_evac` (steps; "nan" if not evacuated), `n_escaped`.
+fn write_clog_attributes(results: &mut ResultsFile, w: &ClogWatch) -> Result<(), RunError> {
+    let s = clog_summary(w);
+    results.set_attribute("clog_state", &s.state)?;
+    results.set_attribute("clog_reason", &s.reason)?;
+    results.set_attribute(
+        "clog_decided_step",
+        &s.decided_step.map_or("nan".into(), |v| v.to_string()),
+    )?;
+    results.set_attribute(
+        "t_evac",
+        &s.evacuation_step.map_or("nan".into(), |v| v.to_string()),
+    )?;
+    results.set_attribute("n_escaped", &s.escapees.to_string())?;
+    Ok(())
 }
 
 /// Protocol version this coordinator speaks (for `--version` output).

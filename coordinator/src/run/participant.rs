@@ -84,7 +84,9 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> Participant<S, M> {
         })?;
         self.wake()?;
         let (state, seq) = match action {
-            Action::Advance => (ParticipantState::Advanced, Some(self.sequence)),
+            Action::Advance | Action::Checkpoint | Action::Restore => {
+                (ParticipantState::Advanced, Some(self.sequence))
+            }
             Action::Stop => (ParticipantState::Stopped, None),
         };
         self.expect(state, seq);
@@ -175,7 +177,7 @@ pub fn wait_all<S: iceoryx2::service::Service>(
         for p in parts.iter_mut() {
             p.check(limit)?;
         }
-        wake.timed_wait(|_| {}, POLL).map_err(|e| {
+        protocol::participant::wait_for_wake(wake, POLL).map_err(|e| {
             RunError::Service(ServiceError::Iceoryx {
                 service: "coordinator/wake".into(),
                 action: "wait",

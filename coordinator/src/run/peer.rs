@@ -57,6 +57,10 @@ impl Peer {
     pub fn spawn(name: &str, exe: &Path, args: &[String]) -> std::io::Result<Peer> {
         let mut command = command_without_inherited_descriptors(exe);
         command.args(args).stdin(Stdio::null());
+        // Its own process group: a Ctrl-C in the terminal reaches only the coordinator, which
+        // then checkpoints and stops the participants in order (they exit by themselves if the
+        // coordinator dies: they watch its pid).
+        std::os::unix::process::CommandExt::process_group(&mut command, 0);
         let child = command.spawn()?;
         Ok(Peer::Process {
             name: name.to_owned(),

@@ -9,15 +9,20 @@ use indicatif::{ProgressBar, ProgressStyle};
 pub struct Progress {
     bar: Option<ProgressBar>,
     total: u64,
+    /// Step at which this segment of the run started (resumed runs start later).
+    start: u64,
     started: Instant,
     last_line: Instant,
 }
 
 impl Progress {
-    /// Progress over `total` steps; a bar only if stderr is a terminal and not `quiet`.
-    pub fn new(total: u64, quiet: bool) -> Progress {
+    /// Progress from step `start` to `total`; a bar only if stderr is a terminal and not
+    /// `quiet`. Steps/s and the ETA count from `start`.
+    pub fn new(start: u64, total: u64, quiet: bool) -> Progress {
         let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
             let b = ProgressBar::new(total);
+            b.set_position(start);
+            b.reset_eta();
             let style = ProgressStyle::with_template(
                 "{bar:40.cyan/blue} {pos}/{len} steps  {per_sec}  ETA {eta}  {msg}",
             )
@@ -28,6 +33,7 @@ impl Progress {
         Progress {
             bar,
             total,
+            start,
             started: Instant::now(),
             last_line: Instant::now(),
         }
@@ -41,7 +47,7 @@ impl Progress {
         } else if self.last_line.elapsed() > Duration::from_secs(5) {
             self.last_line = Instant::now();
             let secs = self.started.elapsed().as_secs_f64();
-            let rate = step as f64 / secs.max(1e-9);
+            let rate = step.saturating_sub(self.start) as f64 / secs.max(1e-9);
             let eta = (self.total.saturating_sub(step)) as f64 / rate.max(1e-9);
             tracing::info!(
                 "step {step}/{} ({rate:.0} steps/s, ETA {eta:.0} s) {}",

@@ -3,7 +3,7 @@
 
 use std::fmt;
 
-use super::model::Scene;
+use super::model::{Outlet, Scene};
 use super::validate::opening_width;
 use crate::duct::Duct;
 
@@ -35,6 +35,8 @@ pub struct Derived {
     /// Estimated mean speed upstream of the constriction: the duct sections W × H and D × H in
     /// series (Q = f L / (μ Σ Lᵢ/kᵢ), entrance losses ignored), if there is a constriction.
     pub constricted_mean_speed: Option<f64>,
+    /// Q: the flow rate (volume per step through a cross-section) of that estimate.
+    pub constricted_flow_rate: Option<f64>,
     /// Lattice nodes W·H·L.
     pub nodes: usize,
     /// Nodes covered by the constriction blocks.
@@ -48,6 +50,15 @@ pub struct Derived {
     /// With moving walls: γ̇ = |u_w(y_max) − u_w(y_min)| / H of the imposed simple shear (then
     /// `shear_rate` is this one, Re = γ̇ r²/ν and Ca = ρνrγ̇/κ_s use it).
     pub wall_shear_rate: Option<f64>,
+    /// z_out: a capsule whose centroid reaches z ≥ z_out is removed (`capsules.outlet_z`,
+    /// default L − d); `None` without capsules or with `outlet = "periodic"`.
+    pub outlet_z: Option<f64>,
+    /// z_exit = L_in + L_obst: the constriction exit; a capsule whose centroid has passed it
+    /// is an escapee (SPEC.md §6). `None` without a constriction.
+    pub exit_z: Option<f64>,
+    /// V_c = D·H·L_obst: fluid volume of the opening (lattice units³); t_c = V_c/Q is the
+    /// flow-through time of the opening that the clog criterion counts in.
+    pub opening_volume: Option<f64>,
 }
 
 impl Derived {
@@ -98,6 +109,7 @@ impl Derived {
         let nodes = g.length * g.width * g.height;
         let mut solid_nodes = 0;
         let mut constricted_mean_speed = None;
+        let mut constricted_flow_rate = None;
         let mut mean_for_transit = duct.mean_velocity();
         if let (Some(d), Some(c)) = (opening, &g.constriction) {
             solid_nodes = (g.width - d) * g.height * c.length;
@@ -109,8 +121,18 @@ impl Derived {
             let q = fz * l_total / (mu * resistance);
             let mean = q / (w * h);
             constricted_mean_speed = Some(mean);
+            constricted_flow_rate = Some(q);
             mean_for_transit = mean;
         }
+        let outlet_z = scene.capsules.as_ref().and_then(|c| match c.outlet {
+            Outlet::Remove => Some(c.outlet_z.unwrap_or(g.length as f64 - 2.0 * c.radius)),
+            Outlet::Periodic => None,
+        });
+        let exit_z = g.constriction.as_ref().map(|c| (c.start + c.length) as f64);
+        let opening_volume = match (opening, &g.constriction) {
+            (Some(d), Some(c)) => Some((d * g.height * c.length) as f64),
+            _ => None,
+        };
         Derived {
             viscosity: nu,
             nominal_speed,
@@ -122,12 +144,16 @@ impl Derived {
             duct_mean_speed: duct.mean_velocity(),
             opening,
             constricted_mean_speed,
+            constricted_flow_rate,
             nodes,
             solid_nodes,
             fluid_memory_bytes: nodes * FLUID_BYTES_PER_NODE,
             membrane_nodes,
             flow_through_steps: g.length as f64 / mean_for_transit,
             wall_shear_rate,
+            outlet_z,
+            exit_z,
+            opening_volume,
         }
     }
 }
@@ -193,6 +219,21 @@ impl fmt::Display for Derived {
             "  flow-through time     L/ū ≈ {:.3e} steps",
             self.flow_through_steps
         )?;
+        if let (Some(z), Some(v), Some(q)) =
+            (self.exit_z, self.opening_volume, self.constricted_flow_rate)
+        {
+            writeln!(
+                out,
+                "  escapees              centroid z ≥ {z}; opening volume V_c = {v}, t_c = V_c/Q ≈ {:.3e} steps at the estimated flow",
+                v / q
+            )?;
+        }
+        if let Some(z) = self.outlet_z {
+            writeln!(
+                out,
+                "  outlet                capsules removed when their centroid reaches z = {z}"
+            )?;
+        }
         writeln!(
             out,
             "  lattice               {} nodes ({} solid, {} fluid)",

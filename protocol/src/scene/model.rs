@@ -178,6 +178,29 @@ pub struct Capsules {
     pub repulsion_range: f64,
     /// Where and how the capsules are placed at the start.
     pub placement: Placement,
+    /// What happens to a capsule at the downstream end of the periodic channel.
+    #[serde(default = "default_outlet")]
+    pub outlet: Outlet,
+    /// z_out: with `outlet = "remove"`, a capsule whose centroid (mean of its node positions)
+    /// reaches z ≥ z_out is removed from the simulation. Default L − d (SPEC.md §1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outlet_z: Option<f64>,
+}
+
+/// Handling of capsules that reach the downstream end of the channel (z is periodic for the
+/// fluid).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outlet {
+    /// Removed when the centroid reaches `outlet_z` (the paper's choice: an escaped capsule
+    /// never re-enters through the periodic boundary).
+    Remove,
+    /// Kept: capsules wrap around through the periodic boundary (simple shear, trains).
+    Periodic,
+}
+
+fn default_outlet() -> Outlet {
+    Outlet::Remove
 }
 
 fn default_mesh_level() -> u32 {
@@ -255,6 +278,60 @@ pub struct RunControl {
     /// Seconds without an answer after which a participant is declared hung.
     #[serde(default = "default_stall_timeout")]
     pub stall_timeout_s: f64,
+    /// Steps between checkpoints (every participant's state and the coordinator's bookkeeping
+    /// in `<output>/checkpoint/`, for `clogsim resume`); 0 = only when interrupted (Ctrl-C,
+    /// SIGTERM).
+    #[serde(default)]
+    pub checkpoint_interval: u64,
+    /// Clog detection (scenes with capsules and a constriction).
+    #[serde(default)]
+    pub clog: ClogCriterion,
+}
+
+/// The clog criterion (docs/CLOGGING.md). Time is measured in flow-through times of the
+/// opening, t_c = V_c/Q: V_c = D·H·L_obst is the volume of the opening and Q the flow rate the
+/// fluid reports, so one t_c has passed when the fluid volume that fills the opening has flowed
+/// through it (∫Q dt = V_c). A blockage is a stretch of time in which no capsule escaped and
+/// no capsule upstream of the exit advanced its centroid by `progress`·d along z; it is a clog
+/// when it lasts `window` t_c, and transient if it clears before.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClogCriterion {
+    /// Length of a blockage, in t_c, after which the run is decided as clogged.
+    #[serde(default = "default_clog_window")]
+    pub window: f64,
+    /// Length, in t_c, from which a stretch without progress is recorded as a blockage (and,
+    /// if it later clears, as a transient blockage).
+    #[serde(default = "default_blockage_window")]
+    pub blockage: f64,
+    /// Advance of a capsule centroid along z, in capsule diameters d, that counts as progress.
+    #[serde(default = "default_clog_progress")]
+    pub progress: f64,
+    /// Stop the run once its state is decided (evacuated, or clogged for `window` t_c);
+    /// `clogsim run --run-on` overrides it.
+    #[serde(default = "default_true")]
+    pub stop_when_decided: bool,
+}
+
+impl Default for ClogCriterion {
+    fn default() -> Self {
+        ClogCriterion {
+            window: default_clog_window(),
+            blockage: default_blockage_window(),
+            progress: default_clog_progress(),
+            stop_when_decided: true,
+        }
+    }
+}
+
+fn default_clog_window() -> f64 {
+    5.0
+}
+fn default_blockage_window() -> f64 {
+    1.0
+}
+fn default_clog_progress() -> f64 {
+    0.25
 }
 
 fn default_status_interval() -> u64 {

@@ -145,6 +145,20 @@ pub fn validate(scene: &Scene) -> Result<(), FieldProblem> {
         positive("run.steady_tolerance", t)?;
     }
     positive("run.stall_timeout_s", r.stall_timeout_s)?;
+    let clog = &r.clog;
+    positive("run.clog.window", clog.window)?;
+    positive("run.clog.blockage", clog.blockage)?;
+    positive("run.clog.progress", clog.progress)?;
+    if clog.blockage > clog.window {
+        return Err(problem(
+            "run.clog.blockage",
+            clog.blockage,
+            &format!(
+                "must not exceed run.clog.window = {} (a blockage is recorded before it can become a clog)",
+                clog.window
+            ),
+        ));
+    }
     Ok(())
 }
 
@@ -280,6 +294,30 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
                 "capsules.placement.region_z",
                 "missing",
                 "give region_z = [z_min, z_max] (random, seeded placement) or centres = [[x, y, z], …]",
+            ));
+        }
+    }
+    if let Some(z) = c.outlet_z {
+        let l = g.length as f64;
+        if !(z.is_finite() && z > 0.0 && z <= l) {
+            return Err(problem(
+                "capsules.outlet_z",
+                z,
+                &format!(
+                    "must lie in (0, L = {l}]: capsules are removed when their centroid reaches it"
+                ),
+            ));
+        }
+        if let Some(k) = &g.constriction
+            && z <= (k.start + k.length) as f64
+        {
+            return Err(problem(
+                "capsules.outlet_z",
+                z,
+                &format!(
+                    "must lie downstream of the constriction exit z = {} (capsules are counted as escaped there before they are removed)",
+                    k.start + k.length
+                ),
             ));
         }
     }

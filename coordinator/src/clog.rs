@@ -1,0 +1,393 @@
+//! Escapees and clog detection (SPEC.md §6, docs/CLOGGING.md).
+//!
+//! Fed one record per status interval — the step, the flow rate Q the fluid reports and the
+//! centroid of every capsule present — the [`ClogWatch`] keeps:
+//!
+//! - **N(t)**, the escapees: capsules whose centroid has passed the constriction exit,
+//!   z ≥ z_exit = L_in + L_obst (a capsule removed at the outlet has passed it too). The escape
+//!   step of a capsule is the first record at which it is past the exit (resolution: one
+//!   status interval).
+//! - **Time in flow-through times of the opening**, τ = ∫ Q dt / V_c (trapezoidal rule over the
+//!   records), V_c = D·H·L_obst: τ grows by one when the fluid that fills the opening has
+//!   flowed through it. A clogged opening still lets fluid through (between and around the
+//!   capsules of the arch), but less: the criterion then waits longer in steps, which is the
+//!   point — it asks that the capsules stayed put while fluid kept flowing past them.
+//! - **Progress**: a record at which some capsule escaped, or some capsule upstream of the exit
+//!   advanced its centroid by at least `progress`·d along z since the last progress record
+//!   (every reference position is reset at each progress record).
+//! - **Blockages**: a stretch without progress that lasts at least `blockage` t_c is a
+//!   blockage; if progress comes back it is recorded as **transient** (start, end). If it lasts
+//!   `window` t_c the run is decided **clogged**, at that record. The run is decided
+//!   **evacuated** when N(t) = N (T_evac = that record's time).
+//!
+//! Time is in lattice time steps, lengths in lattice spacings.
+
+use protocol::scene::{ClogCriterion, Derived, Scene};
+use serde::{Deserialize, Serialize};
+
+/// The state of a run as far as clogging goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClogState {
+    /// Not decided yet.
+    Undecided,
+    /// Every capsule escaped.
+    Evacuated,
+    /// A blockage outlasted the window.
+    Clogged,
+}
+
+impl ClogState {
+    /// Lower-case name as written to the results (`undecided`, `evacuated`, `clogged`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ClogState::Undecided => "undecided",
+            ClogState::Evacuated => "evacuated",
+            ClogState::Clogged => "clogged",
+        }
+    }
+}
+
+/// A stretch of time without progress that lasted at least the blockage threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Blockage {
+    /// Step of the last progress record before it.
+    pub start_step: u64,
+    /// Step of the progress record that ended it (`None`: still blocked).
+    pub end_step: Option<u64>,
+    /// Its length in flow-through times of the opening (so far, if not ended).
+    pub flow_throughs: f64,
+}
+
+/// The decision, once taken.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// Evacuated or clogged.
+    pub state: ClogState,
+    /// Step of the record at which it was decided.
+    pub step: u64,
+    /// Why, in words (with the numbers).
+    pub reason: String,
+}
+
+/// Escapee counting and the clog criterion of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClogWatch {
+    exit_z: f64,
+    opening_volume: f64,
+    criterion: ClogCriterion,
+    diameter: f64,
+    /// Escape step per capsule (original index), `None` until it escapes.
+    escape_step: Vec<Option<u64>>,
+    /// Reference centroid z per capsule for the progress test.
+    reference_z: Vec<f64>,
+    /// Whether a record was observed (the first one sets the references).
+    started: bool,
+    escapees: usize,
+    /// τ: flow-through times of the opening so far.
+    flow_throughs: f64,
+    /// τ at the last progress record.
+    last_progress_tau: f64,
+    last_progress_step: u64,
+    previous: Option<(u64, f64)>,
+    blockages: Vec<Blockage>,
+    decision: Option<Decision>,
+}
+
+/// One record of N(t) and the clock of the criterion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClogRecord {
+    /// Lattice step.
+    pub step: u64,
+    /// N(t): escapees so far.
+    pub escapees: usize,
+    /// Capsules still simulated.
+    pub present: usize,
+    /// τ = ∫Q dt / V_c so far.
+    pub flow_throughs: f64,
+    /// Flow-through times since the last progress record.
+    pub since_progress: f64,
+}
+
+impl ClogWatch {
+    /// The watch for a scene with capsules and a constriction; `None` otherwise (no exit to
+    /// pass, nothing to decide).
+    pub fn for_scene(scene: &Scene) -> Option<ClogWatch> {
+        let caps = scene.capsules.as_ref()?;
+        let d = Derived::of(scene);
+        Some(ClogWatch::new(
+            d.exit_z?,
+            d.opening_volume?,
+            2.0 * caps.radius,
+            caps.count,
+            scene.run.clog.clone(),
+        ))
+    }
+
+    /// A watch for `capsules` capsules of diameter `diameter`, exit z_exit = `exit_z`, opening
+    /// volume V_c = `opening_volume`.
+    pub fn new(
+        exit_z: f64,
+        opening_volume: f64,
+        diameter: f64,
+        capsules: usize,
+        criterion: ClogCriterion,
+    ) -> ClogWatch {
+        ClogWatch {
+            exit_z,
+            opening_volume,
+            criterion,
+            diameter,
+            escape_step: vec![None; capsules],
+            reference_z: vec![0.0; capsules],
+            started: false,
+            escapees: 0,
+            flow_throughs: 0.0,
+            last_progress_tau: 0.0,
+            last_progress_step: 0,
+            previous: None,
+            blockages: Vec::new(),
+            decision: None,
+        }
+    }
+
+    /// Takes the record of `step`: flow rate `q` (volume per step through a cross-section) and
+    /// `centroids[k]` = z of capsule k's centroid, `None` for a capsule no longer simulated
+    /// (removed at the outlet: it escaped). Returns the record; [`ClogWatch::decision`] tells
+    /// whether this record decided the run. Records after a decision keep counting.
+    pub fn observe(&mut self, step: u64, q: f64, centroids: &[Option<f64>]) -> ClogRecord {
+        if let Some((s0, q0)) = self.previous
+            && step > s0
+        {
+            let dt = (step - s0) as f64;
+            let volume = 0.5 * (q0.max(0.0) + q.max(0.0)) * dt;
+            self.flow_throughs += volume / self.opening_volume;
+        }
+        self.previous = Some((step, q));
+        let first = !self.started;
+        self.started = true;
+        let mut progress = false;
+        let threshold = self.criterion.progress * self.diameter;
+        for (k, c) in centroids.iter().enumerate().take(self.escape_step.len()) {
+            if self.escape_step[k].is_some() {
+                continue;
+            }
+            match c {
+                Some(z) if *z < self.exit_z => {
+                    if !first && *z - self.reference_z[k] >= threshold {
+                        progress = true;
+                    }
+                }
+                // Past the exit, or removed at the outlet (which lies beyond the exit).
+                _ => {
+                    self.escape_step[k] = Some(step);
+                    self.escapees += 1;
+                    progress = true;
+                }
+            }
+        }
+        let present = centroids.iter().filter(|c| c.is_some()).count();
+        if progress || first {
+            for (r, c) in self.reference_z.iter_mut().zip(centroids) {
+                if let Some(z) = c {
+                    *r = *z;
+                }
+            }
+            if let Some(b) = self.blockages.last_mut()
+                && b.end_step.is_none()
+                && !first
+            {
+                b.end_step = Some(step);
+                b.flow_throughs = self.flow_throughs - self.last_progress_tau;
+            }
+            self.last_progress_tau = self.flow_throughs;
+            self.last_progress_step = step;
+        }
+        let since = self.flow_throughs - self.last_progress_tau;
+        let total = self.escape_step.len();
+        if self.escapees < total && since >= self.criterion.blockage {
+            match self.blockages.last_mut() {
+                Some(b) if b.end_step.is_none() => b.flow_throughs = since,
+                _ => self.blockages.push(Blockage {
+                    start_step: self.last_progress_step,
+                    end_step: None,
+                    flow_throughs: since,
+                }),
+            }
+        }
+        if self.decision.is_none() {
+            if self.escapees == total {
+                self.decision = Some(Decision {
+                    state: ClogState::Evacuated,
+                    step,
+                    reason: format!(
+                        "all {total} capsules passed the constriction exit z = {} by step {step} ({:.2} flow-through times of the opening)",
+                        self.exit_z, self.flow_throughs
+                    ),
+                });
+            } else if since >= self.criterion.window {
+                self.decision = Some(Decision {
+                    state: ClogState::Clogged,
+                    step,
+                    reason: format!(
+                        "no escapee and no capsule upstream of the exit advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}",
+                        self.criterion.progress,
+                        self.criterion.window,
+                        self.last_progress_step,
+                        self.escapees
+                    ),
+                });
+            }
+        }
+        ClogRecord {
+            step,
+            escapees: self.escapees,
+            present,
+            flow_throughs: self.flow_throughs,
+            since_progress: since,
+        }
+    }
+
+    /// The decision, once taken (it is never revised).
+    pub fn decision(&self) -> Option<&Decision> {
+        self.decision.as_ref()
+    }
+
+    /// Current state.
+    pub fn state(&self) -> ClogState {
+        self.decision
+            .as_ref()
+            .map_or(ClogState::Undecided, |d| d.state)
+    }
+
+    /// N(t).
+    pub fn escapees(&self) -> usize {
+        self.escapees
+    }
+
+    /// Escape step per capsule (original index).
+    pub fn escape_steps(&self) -> &[Option<u64>] {
+        &self.escape_step
+    }
+
+    /// Blockages so far (the last may still be open).
+    pub fn blockages(&self) -> &[Blockage] {
+        &self.blockages
+    }
+
+    /// τ: flow-through times of the opening so far.
+    pub fn flow_throughs(&self) -> f64 {
+        self.flow_throughs
+    }
+
+    /// T_evac: the step at which N(t) = N, if reached.
+    pub fn evacuation_step(&self) -> Option<u64> {
+        if self.escapees == self.escape_step.len() {
+            self.escape_step.iter().flatten().max().copied()
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn criterion() -> ClogCriterion {
+        ClogCriterion {
+            window: 3.0,
+            blockage: 1.0,
+            progress: 0.25,
+            stop_when_decided: true,
+        }
+    }
+
+    /// Exit at z = 150, V_c = 1000, d = 8, so progress = 2 lattice units; Q = 12.5 per step →
+    /// one flow-through time every 80 steps (1/8 per 10 steps: exact in binary).
+    fn watch(capsules: usize) -> ClogWatch {
+        ClogWatch::new(150.0, 1000.0, 8.0, capsules, criterion())
+    }
+
+    #[test]
+    fn capsules_passing_the_exit_or_removed_are_escapees_and_evacuation_is_decided() {
+        let mut w = watch(3);
+        w.observe(0, 12.5, &[Some(100.0), Some(120.0), Some(140.0)]);
+        let r = w.observe(50, 12.5, &[Some(110.0), Some(130.0), Some(151.0)]);
+        assert_eq!(r.escapees, 1);
+        assert_eq!(w.escape_steps()[2], Some(50));
+        assert_eq!(r.flow_throughs, 0.625);
+        // Capsule 2 removed at the outlet (None) stays escaped once; capsule 1 passes.
+        let r = w.observe(100, 12.5, &[Some(120.0), Some(150.0), None]);
+        assert_eq!((r.escapees, r.present), (2, 2));
+        assert_eq!(w.state(), ClogState::Undecided);
+        let r = w.observe(150, 12.5, &[None, None, None]);
+        assert_eq!(r.escapees, 3);
+        assert_eq!(w.state(), ClogState::Evacuated);
+        assert_eq!(w.evacuation_step(), Some(150));
+        assert_eq!(w.decision().map(|d| d.step), Some(150));
+    }
+
+    #[test]
+    fn a_blockage_that_clears_is_transient_and_one_that_lasts_the_window_is_a_clog() {
+        let mut w = watch(2);
+        // Jiggling below the threshold (2 lattice units) is no progress.
+        w.observe(0, 12.5, &[Some(90.0), Some(95.0)]);
+        for k in 1..=15 {
+            let wobble = if k % 2 == 0 { 0.5 } else { -0.5 };
+            w.observe(
+                k * 10,
+                10.0,
+                &[Some(90.0 + wobble), Some(95.0 + 1.0 + wobble)],
+            );
+        }
+        // 150 steps × Q 12.5 / V_c 1000 = 1.875 t_c without progress: a blockage, not a clog.
+        assert_eq!(w.blockages().len(), 1);
+        assert_eq!(w.blockages()[0].end_step, None);
+        assert_eq!(w.state(), ClogState::Undecided);
+        // Capsule 0 advances 2.5 > 2: the blockage ends, transient.
+        w.observe(160, 12.5, &[Some(92.5), Some(96.0)]);
+        let b = w.blockages()[0];
+        assert_eq!((b.start_step, b.end_step), (0, Some(160)));
+        assert_eq!(b.flow_throughs, 2.0);
+        // Then nothing moves: 3 t_c = 240 steps later the run is clogged.
+        let mut decided_at = None;
+        for k in 17..=60 {
+            w.observe(k * 10, 12.5, &[Some(92.5), Some(96.0)]);
+            if decided_at.is_none() && w.state() == ClogState::Clogged {
+                decided_at = Some(k * 10);
+            }
+        }
+        assert_eq!(decided_at, Some(400));
+        assert_eq!(w.blockages().len(), 2);
+        assert_eq!(w.escapees(), 0);
+    }
+
+    #[test]
+    fn the_clock_runs_with_the_flow_so_a_slower_flow_waits_longer_in_steps() {
+        let mut fast = watch(1);
+        let mut slow = watch(1);
+        let (mut t_fast, mut t_slow) = (None, None);
+        for k in 0..=200u64 {
+            fast.observe(k * 10, 12.5, &[Some(100.0)]);
+            slow.observe(k * 10, 6.25, &[Some(100.0)]);
+            if t_fast.is_none() && fast.state() == ClogState::Clogged {
+                t_fast = Some(k * 10);
+            }
+            if t_slow.is_none() && slow.state() == ClogState::Clogged {
+                t_slow = Some(k * 10);
+            }
+        }
+        assert_eq!(t_fast, Some(240));
+        assert_eq!(t_slow, Some(480));
+    }
+
+    #[test]
+    fn steady_motion_upstream_is_progress() {
+        let mut w = watch(1);
+        for k in 0..=100u64 {
+            // 2 lattice units (the threshold) per 200 steps = 2.5 t_c < window 3.
+            w.observe(k * 10, 12.5, &[Some(50.0 + k as f64 * 0.1)]);
+        }
+        assert_eq!(w.state(), ClogState::Undecided);
+    }
+}

@@ -1,0 +1,291 @@
+//! Escapee and clog output in `results.h5` (docs/CLOGGING.md):
+//!
+//! - group `/clogging`, resizable 1-D datasets with one row per status record (S rows):
+//!   `step` (u64), `time` (f64, time steps), `escapees` (u64, N(t)), `present` (u64, capsules
+//!   still simulated), `flow_throughs` (f64, τ = ∫Q dt / V_c so far), `since_progress` (f64,
+//!   flow-through times of the opening since the last progress);
+//! - `/clogging/escape_step` (N, i64): the record step at which each capsule (original index)
+//!   passed the constriction exit, −1 if it has not; `/clogging/escape_time` (N, f64, NaN if not);
+//! - `/clogging/blockages` (K × 3, f64): start step, end step (NaN while still blocked), length
+//!   in flow-through times of the opening — every stretch without progress of at least
+//!   `run.clog.blockage` t_c; the ended ones are transient blockages;
+//! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64).
+//!
+//! The decision itself (state, reason, step, T_evac) is written as root attributes by the run.
+//! Rows are appended `step` last, so after a crash `step` is the shortest dataset.
+
+use std::path::PathBuf;
+
+use hdf5::{Dataset, File, Group};
+
+use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK};
+use crate::clog::{Blockage, ClogRecord};
+
+/// Writer of `/clogging`.
+#[derive(Debug)]
+pub struct ClogOutput {
+    file: File,
+    path: PathBuf,
+    group: Group,
+    step: Dataset,
+    time: Dataset,
+    escapees: Dataset,
+    present: Dataset,
+    flow_throughs: Dataset,
+    since_progress: Dataset,
+    escape_step: Dataset,
+    escape_time: Dataset,
+    rows: usize,
+    blockages_written: Vec<Blockage>,
+}
+
+/// The fixed numbers of the criterion, stored as attributes of `/clogging`.
+#[derive(Debug, Clone, Copy)]
+pub struct ClogLayout {
+    /// N: capsules at the start.
+    pub capsules: usize,
+    /// z_exit.
+    pub exit_z: f64,
+    /// V_c.
+    pub opening_volume: f64,
+    /// Window (t_c).
+    pub window: f64,
+    /// Blockage threshold (t_c).
+    pub blockage: f64,
+    /// Progress threshold (d).
+    pub progress: f64,
+}
+
+impl ResultsFile {
+    /// Creates `/clogging` with empty series and `escape_step` = −1 for every capsule.
+    pub fn clog_output(&self, layout: &ClogLayout) -> Result<ClogOutput, OutputError> {
+        let path = self.path.clone();
+        let file = self.file.clone();
+        let err = OutputError::hdf5;
+        if file.link_exists("clogging") {
+            return Err(OutputError::invalid(&path, "/clogging already written"));
+        }
+        let group = file
+            .create_group("clogging")
+            .map_err(err(&path, "creating group /clogging"))?;
+        for (name, v) in [
+            ("exit_z", layout.exit_z),
+            ("opening_volume", layout.opening_volume),
+            ("window", layout.window),
+            ("blockage", layout.blockage),
+            ("progress", layout.progress),
+        ] {
+            group
+                .new_attr::<f64>()
+                .shape(())
+                .create(name)
+                .and_then(|a| a.as_writer().write_scalar(&v))
+                .map_err(err(&path, &format!("writing /clogging attribute {name}")))?;
+        }
+        let series = |name: &str, f: bool| {
+            let b = if f {
+                group.new_dataset::<f64>()
+            } else {
+                group.new_dataset::<u64>()
+            };
+            b.shape((0..,))
+                .chunk(SERIES_CHUNK)
+                .create(name)
+                .map_err(err(&path, &format!("creating /clogging/{name}")))
+        };
+        let n = layout.capsules;
+        let escape_step = group
+            .new_dataset::<i64>()
+            .shape([n])
+            .create("escape_step")
+            .map_err(err(&path, "creating /clogging/escape_step"))?;
+        let escape_time = group
+            .new_dataset::<f64>()
+            .shape([n])
+            .create("escape_time")
+            .map_err(err(&path, "creating /clogging/escape_time"))?;
+        let out = ClogOutput {
+            step: series("step", false)?,
+            time: series("time", true)?,
+            escapees: series("escapees", false)?,
+            present: series("present", false)?,
+            flow_throughs: series("flow_throughs", true)?,
+            since_progress: series("since_progress", true)?,
+            escape_step,
+            escape_time,
+            group,
+            rows: 0,
+            blockages_written: Vec::new(),
+            file,
+            path,
+        };
+        out.write_escapes(&vec![None; n])?;
+        out.write_blockages(&[])?;
+        out.flush()?;
+        Ok(out)
+    }
+}
+
+impl ClogOutput {
+    /// Reopens `/clogging` of an interrupted run to continue from step `keep_until` (rows of
+    /// later steps are removed; escapes and blockages are rewritten at the next record).
+    pub fn reopen(results: &ResultsFile, keep_until: u64) -> Result<ClogOutput, OutputError> {
+        let path = results.path.clone();
+        let file = results.file.clone();
+        let err = OutputError::hdf5;
+        let group = file
+            .group("clogging")
+            .map_err(err(&path, "opening /clogging"))?;
+        let open = |name: &str| {
+            group
+                .dataset(name)
+                .map_err(err(&path, &format!("opening /clogging/{name}")))
+        };
+        let step = open("step")?;
+        let steps = step
+            .read_raw::<u64>()
+            .map_err(err(&path, "reading /clogging/step"))?;
+        let rows = steps.iter().take_while(|&&s| s <= keep_until).count();
+        let out = ClogOutput {
+            time: open("time")?,
+            escapees: open("escapees")?,
+            present: open("present")?,
+            flow_throughs: open("flow_throughs")?,
+            since_progress: open("since_progress")?,
+            escape_step: open("escape_step")?,
+            escape_time: open("escape_time")?,
+            step,
+            group,
+            rows,
+            blockages_written: vec![Blockage {
+                start_step: u64::MAX,
+                end_step: None,
+                flow_throughs: f64::NAN,
+            }],
+            file,
+            path,
+        };
+        for ds in [
+            &out.step,
+            &out.time,
+            &out.escapees,
+            &out.present,
+            &out.flow_throughs,
+            &out.since_progress,
+        ] {
+            ds.resize(rows)
+                .map_err(err(&out.path, "truncating /clogging after the checkpoint"))?;
+        }
+        out.flush()?;
+        Ok(out)
+    }
+
+    /// Appends one record, rewrites the escape steps and (if changed) the blockages, flushes.
+    pub fn append(
+        &mut self,
+        r: &ClogRecord,
+        escape_steps: &[Option<u64>],
+        blockages: &[Blockage],
+    ) -> Result<(), OutputError> {
+        let n = self.rows;
+        let path = &self.path;
+        let grow = |ds: &Dataset, name: &str| {
+            ds.resize(n + 1).map_err(OutputError::hdf5(
+                path,
+                &format!("growing /clogging/{name}"),
+            ))
+        };
+        let put_f = |ds: &Dataset, name: &str, v: f64| {
+            grow(ds, name)?;
+            ds.as_writer()
+                .write_slice(&[v][..], n..n + 1)
+                .map_err(OutputError::hdf5(
+                    path,
+                    &format!("writing /clogging/{name}"),
+                ))
+        };
+        let put_u = |ds: &Dataset, name: &str, v: u64| {
+            grow(ds, name)?;
+            ds.as_writer()
+                .write_slice(&[v][..], n..n + 1)
+                .map_err(OutputError::hdf5(
+                    path,
+                    &format!("writing /clogging/{name}"),
+                ))
+        };
+        put_f(&self.time, "time", r.step as f64)?;
+        put_u(&self.escapees, "escapees", r.escapees as u64)?;
+        put_u(&self.present, "present", r.present as u64)?;
+        put_f(&self.flow_throughs, "flow_throughs", r.flow_throughs)?;
+        put_f(&self.since_progress, "since_progress", r.since_progress)?;
+        put_u(&self.step, "step", r.step)?;
+        self.rows = n + 1;
+        self.write_escapes(escape_steps)?;
+        if blockages != self.blockages_written.as_slice() {
+            self.write_blockages(blockages)?;
+            self.blockages_written = blockages.to_vec();
+        }
+        self.flush()
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    fn write_escapes(&self, escape_steps: &[Option<u64>]) -> Result<(), OutputError> {
+        let steps: Vec<i64> = escape_steps
+            .iter()
+            .map(|s| s.map_or(-1, |s| s as i64))
+            .collect();
+        let times: Vec<f64> = escape_steps
+            .iter()
+            .map(|s| s.map_or(f64::NAN, |s| s as f64))
+            .collect();
+        self.escape_step
+            .as_writer()
+            .write_raw(&steps)
+            .map_err(OutputError::hdf5(
+                &self.path,
+                "writing /clogging/escape_step",
+            ))?;
+        self.escape_time
+            .as_writer()
+            .write_raw(&times)
+            .map_err(OutputError::hdf5(
+                &self.path,
+                "writing /clogging/escape_time",
+            ))
+    }
+
+    fn write_blockages(&self, blockages: &[Blockage]) -> Result<(), OutputError> {
+        let what = "writing /clogging/blockages";
+        if self.group.link_exists("blockages") {
+            self.group
+                .unlink("blockages")
+                .map_err(OutputError::hdf5(&self.path, what))?;
+        }
+        let rows: Vec<f64> = blockages
+            .iter()
+            .flat_map(|b| {
+                [
+                    b.start_step as f64,
+                    b.end_step.map_or(f64::NAN, |s| s as f64),
+                    b.flow_throughs,
+                ]
+            })
+            .collect();
+        self.group
+            .new_dataset::<f64>()
+            .shape([blockages.len(), 3])
+            .create("blockages")
+            .and_then(|d| d.as_writer().write_raw(&rows))
+            .map_err(OutputError::hdf5(&self.path, what))
+    }
+
+    fn flush(&self) -> Result<(), OutputError> {
+        self.file
+            .flush()
+            .map_err(OutputError::hdf5(&self.path, "flushing"))
+    }
+}

@@ -1,0 +1,143 @@
+//! `DIR/summary.json`: the outcome of a run in one small file for scripts — state, T_evac,
+//! N(∞), steps, wall time, the split per step and the versions of every component. Written
+//! atomically (temporary file + rename) at the end of every run, failed ones included.
+
+use std::path::{Path, PathBuf};
+
+use protocol::messages::{ICEORYX2_VERSION, PROTOCOL_VERSION};
+use protocol::scene::{Derived, Scene};
+use serde::Serialize;
+
+use super::{RunError, RunSummary};
+use crate::output::OutputError;
+
+/// File name of the summary inside the output directory.
+pub const SUMMARY_NAME: &str = "summary.json";
+
+#[derive(Serialize)]
+struct Versions<'a> {
+    clogsim: &'a str,
+    protocol: u32,
+    iceoryx2: &'a str,
+    /// As each participant announced itself in `hello`.
+    participants: &'a [String],
+}
+
+#[derive(Serialize)]
+struct Blockage {
+    start_step: u64,
+    end_step: Option<u64>,
+    flow_throughs: f64,
+    transient: bool,
+}
+
+#[derive(Serialize)]
+struct Summary<'a> {
+    scene: &'a str,
+    run_id: String,
+    /// `completed`, `interrupted` (checkpoint written; `clogsim resume` continues) or `failed`.
+    run_state: &'a str,
+    /// Why the run ended (or the error).
+    reason: String,
+    /// `evacuated`, `clogged`, `undecided`; absent for scenes without capsules or constriction.
+    state: Option<&'a str>,
+    state_reason: Option<&'a str>,
+    decided_step: Option<u64>,
+    /// T_evac in time steps (N(t) = N), if evacuated.
+    t_evac: Option<u64>,
+    /// N(∞): escapees at the end.
+    n_escaped: Option<usize>,
+    /// N: capsules at the start.
+    n_capsules: Option<usize>,
+    escape_steps: Option<Vec<Option<u64>>>,
+    blockages: Option<Vec<Blockage>>,
+    /// τ: flow-through times of the opening over the run.
+    flow_throughs: Option<f64>,
+    width_ratio: Option<f64>,
+    capillary_number: Option<f64>,
+    shear_modulus: Option<f64>,
+    steps: Option<u64>,
+    wall_seconds: Option<f64>,
+    ms_per_step: Option<f64>,
+    /// Milliseconds per step: LBM, IBM, membrane, rest (exchange, waiting, output).
+    split_ms_per_step: Option<[f64; 4]>,
+    results: String,
+    versions: Versions<'a>,
+}
+
+/// Writes `dir/summary.json` for the outcome of a run of `scene`; returns its path.
+pub fn write_summary(
+    dir: &Path,
+    scene: &Scene,
+    run_id: u64,
+    outcome: &Result<RunSummary, RunError>,
+    participants: &[String],
+) -> Result<PathBuf, OutputError> {
+    let derived = Derived::of(scene);
+    let width_ratio = match (derived.opening, &scene.capsules) {
+        (Some(d), Some(c)) => Some(d as f64 / (2.0 * c.radius)),
+        _ => None,
+    };
+    let ok = outcome.as_ref().ok();
+    let clog = ok.and_then(|s| s.clog.as_ref());
+    let participants = ok.map_or(participants, |s| s.participants.as_slice());
+    let split = ok.map(|s| {
+        let k = 1e3 / s.steps.max(1) as f64;
+        let t = &s.split;
+        let rest = (s.wall_seconds - t.lbm - t.ibm - t.membrane).max(0.0);
+        [t.lbm * k, t.ibm * k, t.membrane * k, rest * k]
+    });
+    let summary = Summary {
+        scene: &scene.name,
+        run_id: format!("{run_id:016x}"),
+        run_state: match ok {
+            Some(s) if s.interrupted => "interrupted",
+            Some(_) => "completed",
+            None => "failed",
+        },
+        reason: match outcome {
+            Ok(s) => s.reason.clone(),
+            Err(e) => e.to_string(),
+        },
+        state: clog.map(|c| c.state.as_str()),
+        state_reason: clog.map(|c| c.reason.as_str()),
+        decided_step: clog.and_then(|c| c.decided_step),
+        t_evac: clog.and_then(|c| c.evacuation_step),
+        n_escaped: clog.map(|c| c.escapees),
+        n_capsules: scene.capsules.as_ref().map(|c| c.count),
+        escape_steps: clog.map(|c| c.escape_steps.clone()),
+        blockages: clog.map(|c| {
+            c.blockages
+                .iter()
+                .map(|&(start_step, end_step, flow_throughs)| Blockage {
+                    start_step,
+                    end_step,
+                    flow_throughs,
+                    transient: end_step.is_some(),
+                })
+                .collect()
+        }),
+        flow_throughs: clog.map(|c| c.flow_throughs),
+        width_ratio,
+        capillary_number: derived.capillary_number,
+        shear_modulus: derived.shear_modulus,
+        steps: ok.map(|s| s.steps),
+        wall_seconds: ok.map(|s| s.wall_seconds),
+        ms_per_step: ok.map(|s| 1e3 * s.wall_seconds / s.steps.max(1) as f64),
+        split_ms_per_step: split,
+        results: dir.join("results.h5").display().to_string(),
+        versions: Versions {
+            clogsim: env!("CARGO_PKG_VERSION"),
+            protocol: PROTOCOL_VERSION,
+            iceoryx2: ICEORYX2_VERSION,
+            participants,
+        },
+    };
+    let path = dir.join(SUMMARY_NAME);
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| OutputError::invalid(&path, format!("encoding the summary: {e}")))?;
+    let tmp = dir.join(format!(".{SUMMARY_NAME}.tmp"));
+    std::fs::write(&tmp, text + "\n").map_err(OutputError::io(&tmp, "writing the summary"))?;
+    std::fs::rename(&tmp, &path).map_err(OutputError::io(&path, "renaming the summary"))?;
+    Ok(path)
+}

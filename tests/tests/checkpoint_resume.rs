@@ -1,0 +1,181 @@
+//! Checkpoint and restart end to end: a run checkpointed and resumed is bit-identical to one
+//! that never stopped; Ctrl-C (SIGINT) leaves a valid results file and a checkpoint, says how to
+//! resume, and `clogsim resume` finishes the run.
+
+use clogsim_tests::{executable, two_capsule_channel};
+use coordinator::run::{RunOptions, RunSummary, resume_run, run_scene};
+use hdf5::File;
+use protocol::scene::{Scene, parse_scene};
+
+/// The two-capsule channel ([`two_capsule_channel`]) for `steps` steps, checkpoints every
+/// `checkpoint` steps (0: none).
+fn scene_text(steps: u64, checkpoint: u64) -> String {
+    let run = format!(
+        "steps = {steps}\nstatus_interval = 50\nmesh_interval = 100\ncheckpoint_interval = {checkpoint}\nfield_interval = 200\nfinal_fields = false\nstall_timeout_s = 30.0"
+    );
+    two_capsule_channel("resume", &run)
+}
+
+fn scene(steps: u64, checkpoint: u64) -> Scene {
+    parse_scene(
+        &scene_text(steps, checkpoint),
+        "resume (test)",
+        "resume",
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("test scene invalid: {e}"))
+}
+
+fn opts(dir: &std::path::Path) -> RunOptions {
+    // SAFETY: set before any thread of this test reads them; all tests set the same values.
+    unsafe {
+        std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc"));
+        std::env::set_var("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"));
+    }
+    RunOptions {
+        out_dir: dir.to_path_buf(),
+        in_process: false,
+        threads: 2,
+        quiet: true,
+        run_on: true,
+    }
+}
+
+fn bits_f64(file: &File, name: &str) -> Vec<u64> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<f64>())
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+fn u64s(file: &File, name: &str) -> Vec<u64> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<u64>())
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn assert_same_results(a: &RunSummary, b: &RunSummary) {
+    let (fa, fb) = (
+        File::open(&a.results).unwrap(),
+        File::open(&b.results).unwrap(),
+    );
+    for name in [
+        "timeseries/step",
+        "capsules/series/step",
+        "clogging/step",
+        "clogging/escapees",
+    ] {
+        assert_eq!(u64s(&fa, name), u64s(&fb, name), "{name}");
+    }
+    for name in [
+        "timeseries/mass",
+        "timeseries/max_speed",
+        "timeseries/flow_rate",
+        "capsules/series/centroid",
+        "capsules/series/velocity",
+        "capsules/series/taylor_deformation",
+        "capsules/series/volume_drift",
+        "clogging/flow_throughs",
+    ] {
+        assert_eq!(
+            bits_f64(&fa, name),
+            bits_f64(&fb, name),
+            "{name} differs bit for bit"
+        );
+    }
+    let meshes = |f: &File| f.group("capsules/mesh").unwrap().member_names().unwrap();
+    assert_eq!(meshes(&fa), meshes(&fb));
+    for m in meshes(&fa) {
+        let name = format!("capsules/mesh/{m}");
+        assert_eq!(bits_f64(&fa, &name), bits_f64(&fb, &name), "{name}");
+    }
+    let fields = |f: &File| f.group("fields").unwrap().member_names().unwrap();
+    assert_eq!(fields(&fa), fields(&fb));
+    for g in fields(&fa) {
+        let name = format!("fields/{g}/velocity");
+        assert_eq!(bits_f64(&fa, &name), bits_f64(&fb, &name), "{name}");
+    }
+}
+
+#[test]
+fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
+    let (da, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let a = run_scene(&scene(400, 0), &opts(da.path())).unwrap();
+    // B: the same scene, stopped at step 200 with a checkpoint, resumed to 400. Records
+    // written after the checkpoint (none here) would be dropped on resume.
+    let b1 = run_scene(&scene(200, 200), &opts(db.path())).unwrap();
+    assert_eq!((b1.steps, b1.checkpoint_step), (200, Some(200)));
+    let ckpt = db.path().join("checkpoint");
+    for f in ["fluid.ckpt", "membrane.ckpt", "coordinator.json"] {
+        assert!(ckpt.join(f).is_file(), "{f} written");
+    }
+    let b = resume_run(&opts(db.path()), Some(400)).unwrap();
+    assert_eq!(b.steps, 400);
+    assert_same_results(&a, &b);
+    // A resume past the end is refused with the step numbers.
+    let e = resume_run(&opts(db.path()), Some(100))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("step 400") || e.contains("step 200"), "{e}");
+}
+
+#[test]
+fn ctrl_c_leaves_a_checkpoint_and_resume_finishes_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = dir.path().join("resume.toml");
+    std::fs::write(&case, scene_text(200_000, 0)).unwrap();
+    let out = dir.path().join("out");
+    let clogsim = executable("clogsim");
+    let child = std::process::Command::new(&clogsim)
+        .args(["run", "--quiet", "--run-on", "--out"])
+        .arg(&out)
+        .arg(&case)
+        .env("CLOGSIM_FLUID_PROC", executable("fluid-proc"))
+        .env("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Let it start and run a little, then interrupt it (an interrupt during start-up is fine
+    // too: the run checkpoints at the end of its first advance). The file is not read while
+    // the run writes it (HDF5 locks it).
+    let results = out.join("results.h5");
+    std::thread::sleep(std::time::Duration::from_secs(8));
+    // SAFETY: plain kill(2) on our child's pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let output = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "exit {:?}: {stdout}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        stdout.contains("clogsim resume"),
+        "says how to resume: {stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["run_state"], "interrupted");
+    let stopped = summary["steps"].as_u64().unwrap();
+    let f = File::open(&results).unwrap();
+    assert_eq!(u64s(&f, "timeseries/step").last(), Some(&stopped));
+    drop(f);
+    // Resume to a little further and finish.
+    let status = std::process::Command::new(&clogsim)
+        .args(["resume", "--quiet", "--run-on", "--steps"])
+        .arg((stopped + 300).to_string())
+        .arg(&out)
+        .env("CLOGSIM_FLUID_PROC", executable("fluid-proc"))
+        .env("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["run_state"], "completed");
+    assert_eq!(summary["steps"].as_u64(), Some(stopped + 300));
+}

@@ -1,0 +1,138 @@
+//! Capsules through a constriction end to end (SPEC.md §1, §6): escapees are counted when
+//! their centroid passes the constriction exit, the run is decided `evacuated` when all have
+//! passed, and capsules reaching the outlet are removed — both processes agree on the smaller
+//! node set, the coordinator follows the roster, and an escaped capsule never comes back through
+//! the periodic boundary.
+
+use clogsim_tests::{executable, two_capsule_channel};
+use coordinator::output::read_capsule_series;
+use coordinator::run::{RunOptions, RunSummary, run_scene};
+use hdf5::File;
+use protocol::scene::{Scene, parse_scene};
+
+/// The two-capsule channel ([`two_capsule_channel`]) for `steps` steps.
+fn channel(steps: u64) -> Scene {
+    let run = format!(
+        "steps = {steps}\nstatus_interval = 50\nmesh_interval = 500\nfinal_fields = false\nstall_timeout_s = 30.0"
+    );
+    let text = two_capsule_channel("two-capsules", &run);
+    match parse_scene(&text, "two-capsules (test)", "two-capsules", &[]) {
+        Ok(s) => s,
+        Err(e) => panic!("test scene invalid: {e}"),
+    }
+}
+
+fn run(scene: &Scene, run_on: bool, dir: &std::path::Path) -> RunSummary {
+    // SAFETY: set before any thread of this test reads them; all tests set the same values.
+    unsafe {
+        std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc"));
+        std::env::set_var("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"));
+    }
+    let opts = RunOptions {
+        out_dir: dir.to_path_buf(),
+        in_process: false,
+        threads: 2,
+        quiet: true,
+        run_on,
+    };
+    run_scene(scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
+}
+
+fn read_u64(file: &File, name: &str) -> Vec<u64> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<u64>())
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn attr(file: &File, name: &str) -> String {
+    file.attr(name)
+        .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
+        .map(|v| v.as_str().to_owned())
+        .unwrap_or_else(|e| panic!("attribute {name}: {e}"))
+}
+
+#[test]
+fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = run(&channel(20_000), false, dir.path());
+    let clog = s
+        .clog
+        .as_ref()
+        .expect("a constriction scene has a clog watch");
+    assert_eq!(clog.state, "evacuated", "{}", clog.reason);
+    assert_eq!(clog.escapees, 2);
+    let t_evac = clog.evacuation_step.expect("T_evac");
+    assert!(
+        s.steps == t_evac && s.steps < 20_000,
+        "stopped at {}",
+        s.steps
+    );
+    // The capsule in front escapes first.
+    let (e0, e1) = (clog.escape_steps[0].unwrap(), clog.escape_steps[1].unwrap());
+    assert!(e1 < e0, "escape steps {e0} {e1}");
+
+    let file = File::open(&s.results).unwrap();
+    let escapees = read_u64(&file, "clogging/escapees");
+    let steps = read_u64(&file, "clogging/step");
+    assert_eq!(escapees.len(), steps.len());
+    assert!(
+        escapees.windows(2).all(|w| w[0] <= w[1]),
+        "N(t) never falls"
+    );
+    assert_eq!(escapees.last(), Some(&2));
+    assert_eq!(attr(&file, "clog_state"), "evacuated");
+    assert_eq!(attr(&file, "t_evac"), t_evac.to_string());
+    // N(t) steps when the centroids pass z = 30, as the series shows.
+    let series = read_capsule_series(&s.results).unwrap();
+    for (k, &e) in [e0, e1].iter().enumerate() {
+        let row = series.step.iter().position(|&st| st == e).unwrap();
+        assert!(series.centroid[row][k][2] >= 30.0);
+        assert!(series.centroid[row - 1][k][2] < 30.0);
+    }
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["state"], "evacuated");
+    assert_eq!(summary["t_evac"], t_evac);
+    assert_eq!(summary["n_escaped"], 2);
+    assert_eq!(summary["versions"]["protocol"], 3);
+    let parts = summary["versions"]["participants"].as_array().unwrap();
+    assert!(parts[0].as_str().unwrap().starts_with("fluid-proc "));
+    assert!(parts[1].as_str().unwrap().starts_with("membrane-proc "));
+}
+
+#[test]
+fn capsules_reaching_the_outlet_are_removed_and_do_not_come_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let steps = 6_000;
+    let s = run(&channel(steps), true, dir.path());
+    assert_eq!(s.steps, steps, "--run-on runs to the step limit");
+    let file = File::open(&s.results).unwrap();
+    let present = read_u64(&file, "clogging/present");
+    assert_eq!(present[0], 2);
+    assert_eq!(
+        *present.last().unwrap(),
+        0,
+        "both capsules left at z = L − d = 54"
+    );
+    assert!(present.windows(2).all(|w| w[0] >= w[1]));
+    let series = read_capsule_series(&s.results).unwrap();
+    // Before removal no centroid passed z_out by more than one status interval's travel; after
+    // it the capsule is absent (NaN) for good.
+    for k in 0..2 {
+        let gone = series
+            .centroid
+            .iter()
+            .position(|r| r[k][2].is_nan())
+            .expect("removed");
+        assert!(series.centroid[gone - 1][k][2] < 54.0 + 3.0);
+        assert!(series.centroid[gone..].iter().all(|r| r[k][2].is_nan()));
+    }
+    // Meshes name the capsules they hold.
+    let mesh = file.group("capsules/mesh").unwrap();
+    let names = mesh.member_names().unwrap();
+    let first = mesh.dataset(&names[0]).unwrap();
+    let ids: Vec<u32> = first.attr("capsule_ids").unwrap().read_raw().unwrap();
+    assert_eq!(ids, [0, 1]);
+}
