@@ -440,3 +440,47 @@ fn h5py_reads_the_capsule_output() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// After a capsule left (ids [1] of 2), the mesh holds only its nodes, names it in
+/// `capsule_ids`, gets a per-node id dataset, and the sidecar takes the first M·T triangles
+/// through a hyperslab; a subset that is not increasing is refused.
+#[test]
+fn meshes_after_a_removal_hold_the_remaining_capsules_only() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let m = mesh();
+    let n = m.nodes.len();
+    let t = m.triangles.len();
+    let results = ResultsFile::create(dir.path(), "", &[]).expect("create");
+    let mut out = results.capsule_output(&layout(&m)).expect("capsules");
+    let all = positions(0);
+    out.write_mesh(0, 0.0, &all).expect("full mesh");
+    out.write_mesh_of(50, 25.0, &all[n..], &[1])
+        .expect("subset");
+    assert!(out.write_mesh_of(60, 30.0, &all, &[1, 0]).is_err());
+    assert!(out.write_mesh_of(60, 30.0, &all[n..], &[2]).is_err());
+    drop(out);
+    drop(results);
+    let f = hdf5::File::open(dir.path().join("results.h5")).expect("open");
+    let ds = f.dataset("capsules/mesh/0000000050").expect("mesh");
+    assert_eq!(ds.shape(), vec![n, 3]);
+    let ids: Vec<u32> = ds.attr("capsule_ids").unwrap().read_raw().unwrap();
+    assert_eq!(ids, [1]);
+    let node_ids: Vec<u32> = f
+        .dataset("capsules/mesh_capsule_id/0000000050")
+        .unwrap()
+        .read_raw()
+        .unwrap();
+    assert_eq!(node_ids, vec![1; n]);
+    let xmf = std::fs::read_to_string(dir.path().join("capsules.xmf")).expect("sidecar");
+    assert!(
+        xmf.contains(&format!(
+            "<DataItem Dimensions=\"3 2\" Format=\"XML\">0 0 1 1 {t} 3</DataItem>"
+        )),
+        "{xmf}"
+    );
+    assert!(xmf.contains("capsules/mesh_capsule_id/0000000050"));
+    assert!(
+        xmf.contains(&format!("NumberOfElements=\"{}\"", 2 * t)),
+        "full mesh grid"
+    );
+}
