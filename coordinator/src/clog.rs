@@ -65,6 +65,11 @@ pub struct Decision {
     pub state: ClogState,
     /// Step of the record at which it was decided.
     pub step: u64,
+    /// Capsules whose centroid lay in front of the opening when a clog was decided (x within
+    /// the opening, z within 1.5 d upstream of the constriction or inside it): > 0 means the
+    /// opening itself is plugged (an arch); 0 means the capsules left are held elsewhere (e.g.
+    /// in the corners of the entrance) while the opening is free.
+    pub in_front: usize,
     /// Why, in words (with the numbers).
     pub reason: String,
 }
@@ -73,6 +78,8 @@ pub struct Decision {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClogWatch {
     exit_z: f64,
+    /// x range [x_lo, x_hi] of the opening and z range [z_lo, z_exit) of "in front of it".
+    front: [f64; 3],
     opening_volume: f64,
     criterion: ClogCriterion,
     diameter: f64,
@@ -114,13 +121,22 @@ impl ClogWatch {
     pub fn for_scene(scene: &Scene) -> Option<ClogWatch> {
         let caps = scene.capsules.as_ref()?;
         let d = Derived::of(scene);
-        Some(ClogWatch::new(
+        let k = scene.geometry.constriction.as_ref()?;
+        let (w, open) = (scene.geometry.width as f64, d.opening? as f64);
+        let mut watch = ClogWatch::new(
             d.exit_z?,
             d.opening_volume?,
             2.0 * caps.radius,
             caps.count,
             scene.run.clog.clone(),
-        ))
+        );
+        // Nodes 0 … W − 1 along x, the opening centred: its faces at (W ∓ D)/2 − ½.
+        watch.front = [
+            (w - open) / 2.0 - 0.5,
+            (w + open) / 2.0 - 0.5,
+            k.start as f64 - 3.0 * caps.radius,
+        ];
+        Some(watch)
     }
 
     /// A watch for `capsules` capsules of diameter `diameter`, exit z_exit = `exit_z`, opening
@@ -134,6 +150,7 @@ impl ClogWatch {
     ) -> ClogWatch {
         ClogWatch {
             exit_z,
+            front: [f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
             opening_volume,
             criterion,
             diameter,
@@ -151,10 +168,17 @@ impl ClogWatch {
     }
 
     /// Takes the record of `step`: flow rate `q` (volume per step through a cross-section) and
-    /// `centroids[k]` = z of capsule k's centroid, `None` for a capsule no longer simulated
+    /// `centroids[k]` = capsule k's centroid [x, y, z], `None` for a capsule no longer simulated
     /// (removed at the outlet: it escaped). Returns the record; [`ClogWatch::decision`] tells
     /// whether this record decided the run. Records after a decision keep counting.
-    pub fn observe(&mut self, step: u64, q: f64, centroids: &[Option<f64>]) -> ClogRecord {
+    pub fn observe(&mut self, step: u64, q: f64, xyz: &[Option<[f64; 3]>]) -> ClogRecord {
+        let centroids: Vec<Option<f64>> = xyz.iter().map(|c| c.map(|c| c[2])).collect();
+        let [x_lo, x_hi, z_lo] = self.front;
+        let in_front = xyz
+            .iter()
+            .flatten()
+            .filter(|c| c[0] >= x_lo && c[0] <= x_hi && c[2] >= z_lo && c[2] < self.exit_z)
+            .count();
         if let Some((s0, q0)) = self.previous
             && step > s0
         {
@@ -187,7 +211,7 @@ impl ClogWatch {
         }
         let present = centroids.iter().filter(|c| c.is_some()).count();
         if progress || first {
-            for (r, c) in self.reference_z.iter_mut().zip(centroids) {
+            for (r, c) in self.reference_z.iter_mut().zip(&centroids) {
                 if let Some(z) = c {
                     *r = *z;
                 }
@@ -219,17 +243,24 @@ impl ClogWatch {
                 self.decision = Some(Decision {
                     state: ClogState::Evacuated,
                     step,
+                    in_front: 0,
                     reason: format!(
                         "all {total} capsules passed the constriction exit z = {} by step {step} ({:.2} flow-through times of the opening)",
                         self.exit_z, self.flow_throughs
                     ),
                 });
             } else if since >= self.criterion.window {
+                let plug = if in_front > 0 {
+                    format!("{in_front} capsule(s) plug the opening")
+                } else {
+                    "no capsule in front of the opening: the ones left are held elsewhere (e.g. in the corners of the entrance) while the opening is free".into()
+                };
                 self.decision = Some(Decision {
                     state: ClogState::Clogged,
                     step,
+                    in_front,
                     reason: format!(
-                        "no escapee and no capsule upstream of the exit advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}",
+                        "no escapee and no capsule upstream of the exit advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}; {plug}",
                         self.criterion.progress,
                         self.criterion.window,
                         self.last_progress_step,
@@ -293,6 +324,11 @@ impl ClogWatch {
 mod tests {
     use super::*;
 
+    /// A centroid at z (in front of the opening along x).
+    fn z(z: f64) -> Option<[f64; 3]> {
+        Some([8.0, 5.0, z])
+    }
+
     fn criterion() -> ClogCriterion {
         ClogCriterion {
             window: 3.0,
@@ -311,13 +347,13 @@ mod tests {
     #[test]
     fn capsules_passing_the_exit_or_removed_are_escapees_and_evacuation_is_decided() {
         let mut w = watch(3);
-        w.observe(0, 12.5, &[Some(100.0), Some(120.0), Some(140.0)]);
-        let r = w.observe(50, 12.5, &[Some(110.0), Some(130.0), Some(151.0)]);
+        w.observe(0, 12.5, &[z(100.0), z(120.0), z(140.0)]);
+        let r = w.observe(50, 12.5, &[z(110.0), z(130.0), z(151.0)]);
         assert_eq!(r.escapees, 1);
         assert_eq!(w.escape_steps()[2], Some(50));
         assert_eq!(r.flow_throughs, 0.625);
         // Capsule 2 removed at the outlet (None) stays escaped once; capsule 1 passes.
-        let r = w.observe(100, 12.5, &[Some(120.0), Some(150.0), None]);
+        let r = w.observe(100, 12.5, &[z(120.0), z(150.0), None]);
         assert_eq!((r.escapees, r.present), (2, 2));
         assert_eq!(w.state(), ClogState::Undecided);
         let r = w.observe(150, 12.5, &[None, None, None]);
@@ -331,28 +367,24 @@ mod tests {
     fn a_blockage_that_clears_is_transient_and_one_that_lasts_the_window_is_a_clog() {
         let mut w = watch(2);
         // Jiggling below the threshold (2 lattice units) is no progress.
-        w.observe(0, 12.5, &[Some(90.0), Some(95.0)]);
+        w.observe(0, 12.5, &[z(90.0), z(95.0)]);
         for k in 1..=15 {
             let wobble = if k % 2 == 0 { 0.5 } else { -0.5 };
-            w.observe(
-                k * 10,
-                10.0,
-                &[Some(90.0 + wobble), Some(95.0 + 1.0 + wobble)],
-            );
+            w.observe(k * 10, 12.5, &[z(90.0 + wobble), z(95.0 + 1.0 + wobble)]);
         }
         // 150 steps × Q 12.5 / V_c 1000 = 1.875 t_c without progress: a blockage, not a clog.
         assert_eq!(w.blockages().len(), 1);
         assert_eq!(w.blockages()[0].end_step, None);
         assert_eq!(w.state(), ClogState::Undecided);
         // Capsule 0 advances 2.5 > 2: the blockage ends, transient.
-        w.observe(160, 12.5, &[Some(92.5), Some(96.0)]);
+        w.observe(160, 12.5, &[z(92.5), z(96.0)]);
         let b = w.blockages()[0];
         assert_eq!((b.start_step, b.end_step), (0, Some(160)));
         assert_eq!(b.flow_throughs, 2.0);
         // Then nothing moves: 3 t_c = 240 steps later the run is clogged.
         let mut decided_at = None;
         for k in 17..=60 {
-            w.observe(k * 10, 12.5, &[Some(92.5), Some(96.0)]);
+            w.observe(k * 10, 12.5, &[z(92.5), z(96.0)]);
             if decided_at.is_none() && w.state() == ClogState::Clogged {
                 decided_at = Some(k * 10);
             }
@@ -360,6 +392,26 @@ mod tests {
         assert_eq!(decided_at, Some(400));
         assert_eq!(w.blockages().len(), 2);
         assert_eq!(w.escapees(), 0);
+        let d = w.decision().unwrap();
+        assert_eq!(d.in_front, 2);
+        assert!(d.reason.contains("plug the opening"), "{}", d.reason);
+    }
+
+    #[test]
+    fn capsules_stuck_beside_the_opening_are_told_apart_from_a_plug() {
+        let mut w = watch(2);
+        // Opening x ∈ [4, 12]; both capsules sit at x = 14 and 1 (the entrance corners).
+        w.front = [4.0, 12.0, 80.0];
+        for k in 0..=40u64 {
+            w.observe(
+                k * 10,
+                12.5,
+                &[Some([14.0, 5.0, 95.0]), Some([1.0, 5.0, 95.0])],
+            );
+        }
+        let d = w.decision().expect("decided");
+        assert_eq!((d.state, d.in_front), (ClogState::Clogged, 0));
+        assert!(d.reason.contains("the opening is free"), "{}", d.reason);
     }
 
     #[test]
@@ -368,8 +420,8 @@ mod tests {
         let mut slow = watch(1);
         let (mut t_fast, mut t_slow) = (None, None);
         for k in 0..=200u64 {
-            fast.observe(k * 10, 12.5, &[Some(100.0)]);
-            slow.observe(k * 10, 6.25, &[Some(100.0)]);
+            fast.observe(k * 10, 12.5, &[z(100.0)]);
+            slow.observe(k * 10, 6.25, &[z(100.0)]);
             if t_fast.is_none() && fast.state() == ClogState::Clogged {
                 t_fast = Some(k * 10);
             }
@@ -386,7 +438,7 @@ mod tests {
         let mut w = watch(1);
         for k in 0..=100u64 {
             // 2 lattice units (the threshold) per 200 steps = 2.5 t_c < window 3.
-            w.observe(k * 10, 12.5, &[Some(50.0 + k as f64 * 0.1)]);
+            w.observe(k * 10, 12.5, &[z(50.0 + k as f64 * 0.1)]);
         }
         assert_eq!(w.state(), ClogState::Undecided);
     }

@@ -91,12 +91,12 @@ impl CapsuleRecorder {
         self.present = roster.ids;
     }
 
-    /// Centroid z of every capsule (original index) at the last record; `None` for a capsule
-    /// no longer simulated.
-    pub fn centroid_z(&self) -> Vec<Option<f64>> {
+    /// Centroid [x, y, z] of every capsule (original index) at the last record; `None` for a
+    /// capsule no longer simulated.
+    pub fn centroids(&self) -> Vec<Option<[f64; 3]>> {
         self.observables
             .iter()
-            .map(|o| Some(o.centroid[2]).filter(|z| z.is_finite()))
+            .map(|o| Some(o.centroid).filter(|c| c.iter().all(|v| v.is_finite())))
             .collect()
     }
 

@@ -677,7 +677,7 @@ fn drive<S: iceoryx2::service::Service>(
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
-            let rec = w.observe(0, 0.0, &c.centroid_z());
+            let rec = w.observe(0, 0.0, &c.centroids());
             o.append(&rec, w.escape_steps(), w.blockages())?;
         }
     }
@@ -754,7 +754,7 @@ fn drive<S: iceoryx2::service::Service>(
             );
             if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
                 let was_decided = w.decision().is_some();
-                let rec = w.observe(step, s.flow_rate, &c.centroid_z());
+                let rec = w.observe(step, s.flow_rate, &c.centroids());
                 o.append(&rec, w.escape_steps(), w.blockages())?;
                 health = format!(
                     "  N = {}/{n0}  τ = {:.2} t_c (still {:.2})  {}{health}",
