@@ -189,30 +189,8 @@ impl ClogOutput {
     ) -> Result<(), OutputError> {
         let n = self.rows;
         let path = &self.path;
-        let grow = |ds: &Dataset, name: &str| {
-            ds.resize(n + 1).map_err(OutputError::hdf5(
-                path,
-                &format!("growing /clogging/{name}"),
-            ))
-        };
-        let put_f = |ds: &Dataset, name: &str, v: f64| {
-            grow(ds, name)?;
-            ds.as_writer()
-                .write_slice(&[v][..], n..n + 1)
-                .map_err(OutputError::hdf5(
-                    path,
-                    &format!("writing /clogging/{name}"),
-                ))
-        };
-        let put_u = |ds: &Dataset, name: &str, v: u64| {
-            grow(ds, name)?;
-            ds.as_writer()
-                .write_slice(&[v][..], n..n + 1)
-                .map_err(OutputError::hdf5(
-                    path,
-                    &format!("writing /clogging/{name}"),
-                ))
-        };
+        let put_f = |ds: &Dataset, name: &str, v: f64| append_row(ds, path, name, n, v);
+        let put_u = |ds: &Dataset, name: &str, v: u64| append_row(ds, path, name, n, v);
         put_f(&self.time, "time", r.step as f64)?;
         put_u(&self.escapees, "escapees", r.escapees as u64)?;
         put_u(&self.present, "present", r.present as u64)?;
@@ -288,4 +266,20 @@ impl ClogOutput {
             .flush()
             .map_err(OutputError::hdf5(&self.path, "flushing"))
     }
+}
+
+/// Grows the 1-D dataset `/clogging/<name>` from `n` to `n + 1` rows and stores `value` last.
+fn append_row<T: hdf5::H5Type>(
+    ds: &Dataset,
+    path: &std::path::Path,
+    name: &str,
+    n: usize,
+    value: T,
+) -> Result<(), OutputError> {
+    ds.resize(n + 1)
+        .and_then(|()| ds.as_writer().write_slice(&[value][..], n..n + 1))
+        .map_err(OutputError::hdf5(
+            path,
+            &format!("appending to /clogging/{name}"),
+        ))
 }
