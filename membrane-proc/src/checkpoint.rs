@@ -12,6 +12,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use protocol::checkpoint::{Checkpoint, CheckpointError, CheckpointWriter, ROLE_MEMBRANE};
+use protocol::messages::valid_capsule_ids;
 
 /// The state a membrane checkpoint holds.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,8 +97,7 @@ pub fn load_membrane(
         )));
     }
     let nodes = ids.len() * nodes_per_capsule;
-    let ordered =
-        ids.windows(2).all(|w| w[0] < w[1]) && ids.iter().all(|&k| (k as usize) < initial);
+    let ordered = valid_capsule_ids(&ids, initial);
     let mut arrays = Vec::new();
     for name in ["positions", "previous", "velocities"] {
         let v = c.f64(name)?;

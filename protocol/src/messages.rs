@@ -544,6 +544,12 @@ pub struct RosterHeader {
     pub reserved: u32,
 }
 
+/// Whether `ids` is a valid roster of a run that started with `initial` capsules: original
+/// indices, strictly increasing (removal keeps the order), each < `initial`.
+pub fn valid_capsule_ids(ids: &[u32], initial: usize) -> bool {
+    ids.windows(2).all(|w| w[0] < w[1]) && ids.iter().all(|&k| (k as usize) < initial)
+}
+
 /// Copies `text` into a fixed NUL-padded buffer, cut at a character boundary.
 pub fn encode_message(text: &str) -> [u8; MESSAGE_LEN] {
     let mut out = [0u8; MESSAGE_LEN];

@@ -470,10 +470,7 @@ impl CapsuleOutput {
         ids: &[u32],
     ) -> Result<(), OutputError> {
         let path = &self.path;
-        if ids.len() > self.count
-            || !ids.windows(2).all(|w| w[0] < w[1])
-            || ids.iter().any(|&k| k as usize >= self.count)
-        {
+        if !protocol::messages::valid_capsule_ids(ids, self.count) {
             return Err(OutputError::invalid(
                 path,
                 format!(

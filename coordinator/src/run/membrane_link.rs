@@ -7,7 +7,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use protocol::messages::{
     Command, MembraneStatus, MessageKind, NodeHeader, RosterHeader, TopologyHeader, Vec3,
-    as_triples,
+    as_triples, valid_capsule_ids,
 };
 use protocol::services::{EVENT_MESSAGE, ExchangeServices, MembraneServices, Side};
 
@@ -181,8 +181,7 @@ impl<S: iceoryx2::service::Service> MembraneLink<S> {
             let valid = ids.len() == h.capsules as usize
                 && h.initial_capsules as usize == initial
                 && h.removed_total as usize + ids.len() == initial
-                && ids.windows(2).all(|w| w[0] < w[1])
-                && ids.iter().all(|&k| (k as usize) < initial);
+                && valid_capsule_ids(ids, initial);
             if !valid {
                 return Err(RunError::Missing {
                     what: format!(
