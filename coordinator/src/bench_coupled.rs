@@ -67,6 +67,7 @@ pub fn bench_coupled(steps: u64, repeats: usize, threads: usize) -> Result<Coupl
                 threads,
                 quiet: true,
                 run_on: false,
+                ..RunOptions::default()
             };
             let s = run_scene(&scene, &opts)?;
             runs[m].push((s.wall_seconds * 1e3 / s.steps.max(1) as f64, s.split));

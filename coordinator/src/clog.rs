@@ -226,7 +226,7 @@ impl ClogWatch {
             self.last_progress_tau = self.flow_throughs;
             self.last_progress_step = step;
         }
-        let since = self.flow_throughs - self.last_progress_tau;
+        let since = self.since_progress();
         let total = self.escape_step.len();
         if self.escapees < total && since >= self.criterion.blockage {
             match self.blockages.last_mut() {
@@ -308,6 +308,11 @@ impl ClogWatch {
     /// τ: flow-through times of the opening so far.
     pub fn flow_throughs(&self) -> f64 {
         self.flow_throughs
+    }
+
+    /// Flow-through times since the last progress record.
+    pub fn since_progress(&self) -> f64 {
+        self.flow_throughs - self.last_progress_tau
     }
 
     /// T_evac: the step at which N(t) = N, if reached.

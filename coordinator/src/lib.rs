@@ -6,6 +6,7 @@ pub mod bench_coupled;
 pub mod bench_membrane;
 pub mod check;
 pub mod clog;
+pub mod live;
 pub mod output;
 pub mod plot;
 pub mod report;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use coordinator::run::{RunOptions, RunSummary, default_out_dir, resume_run, run_scene};
+use coordinator::run::{Role, RunOptions, RunSummary, default_out_dir, resume_run, run_scene};
 use protocol::scene::load_scene;
 
 /// Soft capsules through a microfluidic constriction: lattice Boltzmann fluid and FEM membranes
@@ -32,6 +32,13 @@ struct HowToRun {
     /// Keep running after the clog state is decided (evacuated or clogged), up to run.steps.
     #[arg(long)]
     run_on: bool,
+    /// Do not start this participant: print its command line and wait for the one you start
+    /// yourself, e.g. in another terminal (`fluid` or `membrane`; repeatable).
+    #[arg(long, value_enum)]
+    attach: Vec<AttachRole>,
+    /// Seconds to wait for the `hello` of a participant started by hand.
+    #[arg(long, default_value_t = 600.0)]
+    attach_timeout: f64,
 }
 
 impl HowToRun {
@@ -42,8 +49,26 @@ impl HowToRun {
             threads: self.threads,
             quiet: self.quiet,
             run_on: self.run_on,
+            attach: self
+                .attach
+                .iter()
+                .map(|a| match a {
+                    AttachRole::Fluid => Role::Fluid,
+                    AttachRole::Membrane => Role::Membrane,
+                })
+                .collect(),
+            attach_timeout: std::time::Duration::from_secs_f64(self.attach_timeout.max(1.0)),
         }
     }
+}
+
+/// A participant to start by hand (`--attach`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum AttachRole {
+    /// The fluid participant.
+    Fluid,
+    /// The membrane participant.
+    Membrane,
 }
 
 #[derive(Subcommand, Debug)]
@@ -82,6 +107,25 @@ enum Cmd {
         steps: Option<u64>,
         #[command(flatten)]
         how: HowToRun,
+    },
+    /// List the simulations running on this machine (run id, scene, step, state, pid), found
+    /// through their live observables services.
+    Ps {
+        /// Seconds to wait for each run's latest sample.
+        #[arg(long, default_value_t = 2.0)]
+        wait: f64,
+    },
+    /// Follow a running simulation live in the terminal: step, speed, ETA, N(t), clog state,
+    /// health. Without RUN, lists the running ones (and follows it if there is only one).
+    Watch {
+        /// Run id (or a unique prefix of it) or scene name, as `clogsim ps` shows.
+        run: Option<String>,
+        /// Print the latest sample (with the per-capsule table) and exit.
+        #[arg(long)]
+        once: bool,
+        /// Seconds to wait for the first sample.
+        #[arg(long, default_value_t = 5.0)]
+        wait: f64,
     },
     /// Validation reports.
     Report {
@@ -269,6 +313,18 @@ fn dispatch(cli: Cli) -> Result<()> {
             coordinator::run::interrupt::install_handler();
             let summary = run_scene(&scene, &opts).with_context(|| failed_run(&case, &out_dir))?;
             print_summary(&summary, &out_dir);
+            Ok(())
+        }
+        Cmd::Ps { wait } => {
+            coordinator::live::print_runs(std::time::Duration::from_secs_f64(wait.max(0.0)))?;
+            Ok(())
+        }
+        Cmd::Watch { run, once, wait } => {
+            coordinator::live::watch(
+                run.as_deref(),
+                once,
+                std::time::Duration::from_secs_f64(wait.max(0.0)),
+            )?;
             Ok(())
         }
         Cmd::Resume { dir, steps, how } => {

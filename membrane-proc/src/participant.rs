@@ -216,7 +216,9 @@ pub fn run_participant<S: iceoryx2::service::Service>(
         .map_err(io("scene", "create subscriber"))?;
     // The message of `hello` names the participant and its version (recorded in the results).
     link.send(ParticipantState::Hello, |s| {
-        s.message = encode_message(concat!("membrane-proc ", env!("CARGO_PKG_VERSION")));
+        s.message = encode_message(
+            &protocol::hello::Hello::ours("membrane-proc", env!("CARGO_PKG_VERSION")).to_string(),
+        );
     })?;
     let scene_text = receive_scene(
         &scene_sub,

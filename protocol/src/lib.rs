@@ -2,8 +2,11 @@
 //! message layouts through which participants and the coordinator talk.
 
 pub mod checkpoint;
+pub mod discovery;
 pub mod duct;
+pub mod hello;
 pub mod messages;
+pub mod observables;
 pub mod participant;
 pub mod scene;
 pub mod services;

@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAGIC: u64 = u64::from_le_bytes(*b"CLOGSIM\0");
 
 /// Version of this contract. Bump it on any change of a layout or of the step sequence.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// The iceoryx2 version every participant must use (iceoryx2 requires an exact match).
 pub const ICEORYX2_VERSION: &str = "0.10.0";
@@ -40,6 +40,8 @@ pub enum MessageKind {
     /// The capsules present, in array order (membrane → coordinator and observers; at the start
     /// and whenever capsules are removed).
     Roster = 10,
+    /// Live observables of the run (coordinator → observers; [`crate::observables`]).
+    Observables = 11,
 }
 
 /// Common header of every message. Layout: magic u64 @0, version u32 @8, kind u32 @12,
@@ -71,7 +73,7 @@ pub enum HeaderError {
     },
     /// Another protocol version.
     #[error(
-        "protocol version {found} received, this participant speaks version {PROTOCOL_VERSION}"
+        "protocol version {found} received, version {PROTOCOL_VERSION} expected (both sides must speak the same clogsim protocol)"
     )]
     Version {
         /// Version found.

@@ -13,6 +13,7 @@ use crate::messages::{
     Command, FieldHeader, FluidStatus, Header, MembraneStatus, NodeHeader, PROTOCOL_VERSION,
     RosterHeader, TopologyHeader, Vec3,
 };
+use crate::observables::ObservablesHeader;
 
 /// Attribute key carrying the protocol version on every service.
 pub const PROTOCOL_ATTRIBUTE: &str = "clogsim-protocol-version";
@@ -116,6 +117,11 @@ impl ServiceNames {
     pub fn exchange_velocities(&self) -> String {
         format!("{}/exchange/velocities", self.prefix)
     }
+    /// Live observables, coordinator → any observer (`[f64]` with an
+    /// [`ObservablesHeader`]; history 1; never blocks the publisher).
+    pub fn observables(&self) -> String {
+        format!("{}/observables", self.prefix)
+    }
 }
 
 /// Publish-subscribe service of payload `P` and user header `H`.
@@ -157,6 +163,35 @@ fn name(s: &str) -> Result<ServiceName, ServiceError> {
     ServiceName::new(s).map_err(|e| fail(s, "naming")(format!("{e:?}")))
 }
 
+/// Why a service of a run may not open, for the error message: the run's protocol version
+/// against ours, or that no such run exists.
+fn open_hint<S: iceoryx2::service::Service>(service_name: &str) -> String {
+    let ours = format!(
+        "this participant speaks protocol version {PROTOCOL_VERSION} with iceoryx2 {}",
+        crate::messages::ICEORYX2_VERSION
+    );
+    let run = service_name
+        .strip_prefix("clogsim/")
+        .and_then(|r| r.split_once('/'))
+        .and_then(|(id, _)| u64::from_str_radix(id, 16).ok());
+    let Some(run_id) = run else {
+        return ours;
+    };
+    match crate::discovery::protocol_version_of_run::<S>(run_id) {
+        Ok(Some(v)) if v != PROTOCOL_VERSION.to_string() => format!(
+            "run {run_id:016x} speaks protocol version {v}, {ours}: use a participant of version {v}"
+        ),
+        Ok(Some(_)) => format!(
+            "run {run_id:016x} speaks protocol version {PROTOCOL_VERSION} too: the message types differ, or the peer's iceoryx2 is not {} exactly",
+            crate::messages::ICEORYX2_VERSION
+        ),
+        Ok(None) => format!(
+            "no run {run_id:016x} on this machine: check the run id `clogsim run` printed, and that it is still running"
+        ),
+        Err(_) => ours,
+    }
+}
+
 /// Whether services are created (coordinator) or opened (participant).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
@@ -173,16 +208,13 @@ macro_rules! pubsub {
         match $side {
             Side::Create => {
                 let spec = specifier().map_err(fail(&n, "defining attributes"))?;
-                b.create_with_attributes(&spec).map_err(|e| fail(&n, "create")(format!("{e:?}")))?
+                b.create_with_attributes(&spec)
+                    .map_err(|e| fail(&n, "create")(format!("{e:?}")))?
             }
             Side::Open => {
                 let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
-                b.open_with_attributes(&ver).map_err(|e| {
-                    fail(&n, "open")(format!(
-                        "{e:?} (the service must exist with protocol version {PROTOCOL_VERSION}, iceoryx2 {}, and the same message types)",
-                        crate::messages::ICEORYX2_VERSION
-                    ))
-                })?
+                b.open_with_attributes(&ver)
+                    .map_err(|e| fail(&n, "open")(format!("{e:?} ({})", open_hint::<S>(&n))))?
             }
         }
     }};
@@ -266,12 +298,8 @@ fn event_service<S: iceoryx2::service::Service>(
         }
         Side::Open => {
             let ver = verifier().map_err(fail(&n, "requiring attributes"))?;
-            b.open_with_attributes(&ver).map_err(|e| {
-                fail(&n, "open")(format!(
-                    "{e:?} (the service must exist with protocol version {PROTOCOL_VERSION}, iceoryx2 {})",
-                    crate::messages::ICEORYX2_VERSION
-                ))
-            })?
+            b.open_with_attributes(&ver)
+                .map_err(|e| fail(&n, "open")(format!("{e:?} ({})", open_hint::<S>(&n))))?
         }
     })
 }
@@ -429,6 +457,35 @@ impl<S: iceoryx2::service::Service> ExchangeServices<S> {
             membrane_wake: event_service(node, Side::Open, names.membrane_wake())?,
         })
     }
+}
+
+/// Most observers one run's observables service serves at once.
+pub const MAX_OBSERVERS: usize = 16;
+
+/// The live observables of a run (docs/PROTOCOL.md, "Observables"): created by the
+/// coordinator, opened by observers. History 1 (a late joiner gets the latest sample at once),
+/// a buffer of 16 samples per observer with safe overflow (the oldest is dropped, the
+/// publisher never waits).
+pub fn observables_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    run_id: u64,
+    side: Side,
+) -> Result<PubSub<S, [f64], ObservablesHeader>, ServiceError> {
+    let names = ServiceNames::new(run_id);
+    Ok(pubsub!(
+        node,
+        side,
+        names.observables(),
+        |b: iceoryx2::service::builder::Builder<S>| b
+            .publish_subscribe::<[f64]>()
+            .user_header::<ObservablesHeader>()
+            .max_publishers(1)
+            .max_subscribers(MAX_OBSERVERS)
+            .history_size(1)
+            .subscriber_max_buffer_size(16)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+    ))
 }
 
 /// A node with the default configuration (no config file lookup, no warning) named `name`.

@@ -38,6 +38,7 @@ fn opts(dir: &std::path::Path) -> RunOptions {
         threads: 2,
         quiet: true,
         run_on: true,
+        ..RunOptions::default()
     }
 }
 

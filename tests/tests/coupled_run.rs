@@ -53,6 +53,7 @@ fn run(scene: &Scene, in_process: bool, dir: &std::path::Path) -> coordinator::r
         threads: 2,
         quiet: true,
         run_on: false,
+        ..RunOptions::default()
     };
     run_scene(scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }

@@ -34,6 +34,7 @@ fn run(scene: &Scene, run_on: bool, dir: &std::path::Path) -> RunSummary {
         threads: 2,
         quiet: true,
         run_on,
+        ..RunOptions::default()
     };
     run_scene(scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }

@@ -15,6 +15,7 @@ fn run(in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary 
         threads: 1,
         quiet: true,
         run_on: false,
+        ..RunOptions::default()
     };
     run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }

@@ -204,6 +204,7 @@ pub fn run_shear_case(
         threads,
         quiet: true,
         run_on: false,
+        ..RunOptions::default()
     };
     let t = Instant::now();
     let summary = run_scene(&scene, &opts).map_err(|e| ReportError::Run {

@@ -86,6 +86,12 @@ impl CapsuleRecorder {
         &self.topology
     }
 
+    /// The observables of every capsule (original index) at the last record; NaN for a
+    /// capsule no longer simulated.
+    pub fn observables(&self) -> &[CapsuleObservables] {
+        &self.observables
+    }
+
     /// Takes a new roster (capsules removed at the outlet).
     pub fn set_roster(&mut self, roster: Roster) {
         self.present = roster.ids;

@@ -9,6 +9,7 @@ mod capsule_recorder;
 mod fluid_link;
 pub mod interrupt;
 mod membrane_link;
+mod observables_port;
 mod participant;
 pub mod peer;
 mod progress;
@@ -20,8 +21,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use protocol::messages::{
-    Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS, FluidStatus, HeaderError, MembraneStatus,
-    PROTOCOL_VERSION, ParticipantState, decode_message,
+    Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS, FluidStatus, HeaderError, MESSAGE_LEN,
+    MembraneStatus, PROTOCOL_VERSION, ParticipantState, decode_message,
 };
 use protocol::scene::{Derived, Scene, scene_to_toml};
 use protocol::services::{ServiceError, make_node};
@@ -33,9 +34,12 @@ pub use bookkeeping::checkpoint_dir;
 use capsule_recorder::CapsuleRecorder;
 use fluid_link::FluidLink;
 use membrane_link::MembraneLink;
+use observables_port::ObservablesPort;
 use participant::{Participant, wait_all};
-use peer::{Peer, find_executable};
+use peer::{Peer, find_executable, find_program};
 use progress::Progress;
+use protocol::hello::Hello;
+use protocol::observables::{ClogCode, RunPhase};
 pub use summary_file::{SUMMARY_NAME, write_summary};
 
 /// Why a run failed.
@@ -91,6 +95,14 @@ pub enum RunError {
         /// Its message.
         message: String,
     },
+    /// A participant was refused at its `hello` (another iceoryx2, a malformed hello).
+    #[error("{peer} refused: {detail}")]
+    Refused {
+        /// Participant.
+        peer: String,
+        /// Why, and what was expected.
+        detail: String,
+    },
     /// A message failed its header check.
     #[error("bad message from {peer}: {source}")]
     Protocol {
@@ -120,6 +132,26 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Keep running after the clog state is decided (until the step limit).
     pub run_on: bool,
+    /// Participants the user starts by hand (`clogsim run --attach`) instead of clogsim.
+    pub attach: Vec<Role>,
+    /// How long to wait for the `hello` of a participant started by hand.
+    pub attach_timeout: Duration,
+}
+
+impl Default for RunOptions {
+    /// Output in `out/`, participants as processes on all cores, progress shown, stop when
+    /// decided, nothing attached (10 minutes allowed to attach).
+    fn default() -> Self {
+        RunOptions {
+            out_dir: PathBuf::from("out"),
+            in_process: false,
+            threads: 0,
+            quiet: false,
+            run_on: false,
+            attach: Vec::new(),
+            attach_timeout: Duration::from_secs(600),
+        }
+    }
 }
 
 /// What a finished run reports.
@@ -239,6 +271,22 @@ pub enum Role {
 }
 
 impl Role {
+    /// `fluid` or `membrane` (as in `--attach` and `[participants]`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Fluid => "fluid",
+            Role::Membrane => "membrane",
+        }
+    }
+
+    /// The scene's program for this role, if it names one.
+    fn program(self, scene: &Scene) -> Option<&Vec<String>> {
+        match self {
+            Role::Fluid => scene.participants.fluid.as_ref(),
+            Role::Membrane => scene.participants.membrane.as_ref(),
+        }
+    }
+
     fn executable(self) -> (&'static str, &'static str) {
         match self {
             Role::Fluid => ("fluid-proc", "CLOGSIM_FLUID_PROC"),
@@ -291,6 +339,12 @@ fn run_scene_from(
 ) -> Result<RunSummary, RunError> {
     let run_id = new_run_id();
     let threads = opts.threads;
+    if opts.in_process && (!opts.attach.is_empty() || !scene.participants.is_builtin()) {
+        return Err(RunError::Launch {
+            peer: "participants".into(),
+            detail: "--in-process runs the built-in participants as threads of clogsim: it cannot attach participants started by hand or run a scene's [participants] programs (drop --in-process)".into(),
+        });
+    }
     if opts.in_process {
         run_with::<local::Service>(scene, opts, run_id, resume, move |role| {
             let startup_timeout = Duration::from_secs(60);
@@ -329,17 +383,60 @@ fn run_scene_from(
             std::process::id().to_string(),
         ];
         run_with::<ipc::Service>(scene, opts, run_id, resume, move |role| {
-            let (name, env) = role.executable();
-            let exe = find_executable(name, env).map_err(|detail| RunError::Launch {
-                peer: name.into(),
-                detail,
-            })?;
-            Peer::spawn(name, &exe, &args).map_err(|e| RunError::Launch {
-                peer: name.into(),
-                detail: format!("{}: {e}", exe.display()),
-            })
+            launch_process(scene, opts, role, &args)
         })
     }
+}
+
+/// Starts the process of `role`: the scene's `[participants]` program or the built-in one,
+/// with the standard arguments `args` appended; for a role in `--attach`, starts nothing and
+/// tells the user what to run.
+fn launch_process(
+    scene: &Scene,
+    opts: &RunOptions,
+    role: Role,
+    args: &[String],
+) -> Result<Peer, RunError> {
+    let (builtin, env) = role.executable();
+    let field = format!("participants.{}", role.name());
+    let (name, exe, mut full_args) = match role.program(scene) {
+        Some(command) => {
+            let program = command.first().cloned().unwrap_or_default();
+            let exe = find_program(&program, &field).map_err(|detail| RunError::Launch {
+                peer: program.clone(),
+                detail,
+            })?;
+            let name = Path::new(&program)
+                .file_name()
+                .map_or(program.clone(), |n| n.to_string_lossy().into_owned());
+            (name, exe, command[1..].to_vec())
+        }
+        None => {
+            let exe = find_executable(builtin, env).map_err(|detail| RunError::Launch {
+                peer: builtin.into(),
+                detail,
+            })?;
+            (builtin.to_owned(), exe, Vec::new())
+        }
+    };
+    full_args.extend_from_slice(args);
+    if opts.attach.contains(&role) {
+        let line = std::iter::once(exe.display().to_string())
+            .chain(full_args.iter().cloned())
+            .collect::<Vec<_>>()
+            .join(" ");
+        eprintln!(
+            "clogsim: waiting up to {:.0} s for the {} participant you start yourself. In another terminal run\n    {line}\n  (or any program that speaks clogsim protocol {PROTOCOL_VERSION} with iceoryx2 {}: docs/PROTOCOL.md)",
+            opts.attach_timeout.as_secs_f64(),
+            role.name(),
+            protocol::messages::ICEORYX2_VERSION,
+        );
+        return Ok(Peer::attached(&format!("{name} (attached)")));
+    }
+    Peer::spawn(&name, &exe, &full_args).map_err(|e| RunError::Launch {
+        peer: name.clone(),
+        detail: format!("{}: {e}", exe.display()),
+    })
 }
 
 fn run_with<S: iceoryx2::service::Service>(
@@ -449,11 +546,12 @@ fn wait_both<S: iceoryx2::service::Service>(
     membrane: &mut Option<MembraneParticipant<S>>,
     wake: &iceoryx2::port::listener::Listener<S>,
     limit: Duration,
+    tick: &dyn Fn(),
     on_heartbeat: impl FnMut(u64),
 ) -> Result<(), RunError> {
     match membrane {
-        Some(m) => wait_all(&mut [fluid, m], wake, limit, on_heartbeat),
-        None => wait_all(&mut [fluid], wake, limit, on_heartbeat),
+        Some(m) => wait_all(&mut [fluid, m], wake, limit, tick, on_heartbeat),
+        None => wait_all(&mut [fluid], wake, limit, tick, on_heartbeat),
     }
 }
 
@@ -493,6 +591,18 @@ fn supervise<S: iceoryx2::service::Service>(
         Some(_) => Some(MembraneLink::<S>::create(&node, run_id)?),
         None => None,
     };
+    let mut observables = ObservablesPort::<S>::create(
+        &node,
+        run_id,
+        &scene.name,
+        scene.capsules.as_ref().map_or(0, |c| c.count),
+        scene.run.steps,
+        scene.run.observables_every(),
+    )?;
+    if scene.capsules.is_some() {
+        observables.header.clog = ClogCode::Undecided as u32;
+    }
+    observables.publish(resume.map_or(0, |b| b.step), RunPhase::Starting, None)?;
     let fluid_peer = launch(Role::Fluid)?;
     tracing::info!(
         run_id = format!("{run_id:016x}"),
@@ -532,13 +642,24 @@ fn supervise<S: iceoryx2::service::Service>(
         &mut fluid,
         &mut membrane_link,
         &mut membrane,
+        &mut observables,
     );
     match outcome {
         Ok(summary) => {
+            let phase = if summary.interrupted {
+                RunPhase::Interrupted
+            } else {
+                RunPhase::Finished
+            };
+            observables.publish(summary.steps, phase, None)?;
             node.try_cleanup_dead_nodes();
             Ok(summary)
         }
         Err(e) => {
+            let step = observables.header.header.step;
+            if let Err(o) = observables.publish(step, RunPhase::Failed, None) {
+                tracing::warn!("could not publish the failure to observers: {o}");
+            }
             shut_down(&mut fluid, &mut membrane);
             node.try_cleanup_dead_nodes();
             Err(e)
@@ -557,25 +678,31 @@ fn drive<S: iceoryx2::service::Service>(
     fluid: &mut FluidParticipant<S>,
     membrane_link: &mut Option<MembraneLink<S>>,
     membrane: &mut Option<MembraneParticipant<S>>,
+    obs: &mut ObservablesPort<S>,
 ) -> Result<RunSummary, RunError> {
     let run_id = link.run_id();
     let stall = Duration::from_secs_f64(scene.run.stall_timeout_s);
-    let startup = Duration::from_secs_f64(scene.run.stall_timeout_s.max(30.0));
+    // A participant started by hand may take a while (someone types its command line).
+    let startup = if opts.attach.is_empty() {
+        Duration::from_secs_f64(scene.run.stall_timeout_s.max(30.0))
+    } else {
+        opts.attach_timeout
+    };
     fluid.expect(ParticipantState::Hello, None);
     if let Some(m) = membrane.as_mut() {
         m.expect(ParticipantState::Hello, None);
     }
-    wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
-    let mut participants = vec![
-        fluid
-            .got
-            .map_or_else(String::new, |s| decode_message(&s.message)),
-    ];
-    if let Some(m) = membrane.as_ref() {
-        participants.push(
-            m.got
-                .map_or_else(String::new, |s| decode_message(&s.message)),
-        );
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        startup,
+        &|| obs.serve_late_joiners(),
+        |_| {},
+    )?;
+    let mut participants = vec![accept_hello(&mut fluid.peer, fluid.got.map(|s| s.message))?];
+    if let Some(m) = membrane.as_mut() {
+        participants.push(accept_hello(&mut m.peer, m.got.map(|s| s.message))?);
     }
     results.set_attribute("participants", &participants.join("; "))?;
     link.send_scene(toml)?;
@@ -585,7 +712,14 @@ fn drive<S: iceoryx2::service::Service>(
         m.expect(ParticipantState::Ready, None);
         m.wake()?;
     }
-    wait_both(fluid, membrane, &link.wake_me, startup, |_| {})?;
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        startup,
+        &|| obs.serve_late_joiners(),
+        |_| {},
+    )?;
     let fluid_nodes = fluid.got.map_or(0, |s| s.fluid_nodes);
     let mut capsules = match membrane_link.as_mut() {
         Some(l) => {
@@ -653,7 +787,14 @@ fn drive<S: iceoryx2::service::Service>(
         if let Some(m) = membrane.as_mut() {
             m.send(Action::Restore, b.step, 0)?;
         }
-        wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+        wait_both(
+            fluid,
+            membrane,
+            &link.wake_me,
+            stall,
+            &|| obs.serve_late_joiners(),
+            |_| {},
+        )?;
         if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
             let n0 = c.topology().capsules;
             if let Some(r) = l.take_roster(n0)? {
@@ -673,7 +814,14 @@ fn drive<S: iceoryx2::service::Service>(
             })?
             .send(Action::Advance, 0, FLAG_SEND_CAPSULES)?;
         fluid.send(Action::Advance, 0, 0)?;
-        wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+        wait_both(
+            fluid,
+            membrane,
+            &link.wake_me,
+            stall,
+            &|| obs.serve_late_joiners(),
+            |_| {},
+        )?;
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
@@ -709,9 +857,16 @@ fn drive<S: iceoryx2::service::Service>(
         if let Some(m) = membrane.as_mut() {
             m.send(Action::Advance, target, FLAG_SEND_CAPSULES)?;
         }
-        wait_both(fluid, membrane, &link.wake_me, stall, |hb| {
-            progress.update(hb, || "computing".into());
-        })?;
+        wait_both(
+            fluid,
+            membrane,
+            &link.wake_me,
+            stall,
+            &|| obs.serve_late_joiners(),
+            |hb| {
+                progress.update(hb, || "computing".into());
+            },
+        )?;
         let s = fluid.got.ok_or_else(|| RunError::Missing {
             what: "the fluid's status".into(),
         })?;
@@ -782,6 +937,34 @@ fn drive<S: iceoryx2::service::Service>(
         };
         results.append_status(&record)?;
         last = record;
+        if obs.due(step) {
+            let h = &mut obs.header;
+            h.flow_rate = s.flow_rate;
+            h.mass = s.mass;
+            h.max_speed = s.max_speed;
+            h.wall_seconds = record.wall_seconds;
+            if let Some(ms) = membrane.as_ref().and_then(|m| m.got) {
+                h.present = ms.capsules;
+                h.max_volume_drift = ms.max_volume_drift;
+                h.min_gap = ms.min_gap;
+            }
+            if let Some(w) = watch.as_ref() {
+                h.clog = match w.state() {
+                    crate::clog::ClogState::Undecided => ClogCode::Undecided,
+                    crate::clog::ClogState::Evacuated => ClogCode::Evacuated,
+                    crate::clog::ClogState::Clogged => ClogCode::Clogged,
+                } as u32;
+                h.escapees = w.escapees() as u32;
+                h.flow_throughs = w.flow_throughs();
+                h.since_progress = w.since_progress();
+                h.blocked = u32::from(w.blockages().last().is_some_and(|b| b.end_step.is_none()));
+            }
+            obs.publish(
+                step,
+                RunPhase::Running,
+                capsules.as_ref().map(|c| c.observables()),
+            )?;
+        }
         progress.update(step, || {
             format!(
                 "Q = {:.4e}  max|u| = {:.3e}{health}",
@@ -794,7 +977,14 @@ fn drive<S: iceoryx2::service::Service>(
             if let Some(m) = membrane.as_mut() {
                 m.send(Action::Checkpoint, step, 0)?;
             }
-            wait_both(fluid, membrane, &link.wake_me, stall, |_| {})?;
+            wait_both(
+                fluid,
+                membrane,
+                &link.wake_me,
+                stall,
+                &|| obs.serve_late_joiners(),
+                |_| {},
+            )?;
             Bookkeeping {
                 version: bookkeeping::BOOKKEEPING_VERSION,
                 step,
@@ -844,7 +1034,7 @@ fn drive<S: iceoryx2::service::Service>(
                 if run.final_fields && fields_at != Some(step) {
                     // Zero further steps: the participant re-publishes the fields of this step.
                     fluid.send(Action::Advance, step, FLAG_SEND_FIELDS)?;
-                    wait_both(fluid, &mut None, &link.wake_me, stall, |_| {})?;
+                    wait_both(fluid, &mut None, &link.wake_me, stall, &|| {}, |_| {})?;
                     link.take_fields(step, |dims, values| {
                         Ok(results.write_fields(step, dims, values)?)
                     })?;
@@ -865,6 +1055,7 @@ fn drive<S: iceoryx2::service::Service>(
         membrane,
         &link.wake_me,
         Duration::from_secs(10),
+        &|| obs.serve_late_joiners(),
         |_| {},
     )?;
     let grace = Duration::from_secs(10);
@@ -900,6 +1091,26 @@ fn drive<S: iceoryx2::service::Service>(
         interrupted,
         checkpoint_step,
     })
+}
+
+/// Checks a participant's `hello` (docs/PROTOCOL.md "Handshake": name, version, iceoryx2
+/// exactly ours); learns the pid of one started by hand. Returns `<name> <version>` for the
+/// records.
+fn accept_hello(peer: &mut Peer, message: Option<[u8; MESSAGE_LEN]>) -> Result<String, RunError> {
+    let text = message.map_or_else(String::new, |m| decode_message(&m));
+    let refused = |detail: String| RunError::Refused {
+        peer: peer.name().to_owned(),
+        detail,
+    };
+    let hello = Hello::parse(&text).map_err(|e| refused(e.to_string()))?;
+    hello.check_iceoryx2().map_err(|e| refused(e.to_string()))?;
+    if let Some(pid) = hello.pid {
+        peer.set_attached_pid(pid);
+    }
+    if peer.is_attached() {
+        tracing::info!(pid = hello.pid, "attached {}", hello.label());
+    }
+    Ok(hello.label())
 }
 
 /// The summary of a clog watch.

@@ -158,15 +158,18 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> Awaited for Participant<S,
 }
 
 /// Waits until every participant in `parts` has sent its expected status, blocking on the
-/// coordinator's wake-up `wake`. Heartbeats go to `on_heartbeat` (step). Fails with the first
+/// coordinator's wake-up `wake`, calling `tick` at every wake-up (at least every 100 ms).
+/// Heartbeats go to `on_heartbeat` (step). Fails with the first
 /// participant that fails, dies or stays silent for longer than `limit`.
 pub fn wait_all<S: iceoryx2::service::Service>(
     parts: &mut [&mut dyn Awaited],
     wake: &Listener<S>,
     limit: Duration,
+    tick: &dyn Fn(),
     mut on_heartbeat: impl FnMut(u64),
 ) -> Result<(), RunError> {
     loop {
+        tick();
         let mut done = true;
         for p in parts.iter_mut() {
             done &= p.pump(&mut on_heartbeat)?;

@@ -17,6 +17,14 @@ pub enum Peer {
         /// The child.
         child: Child,
     },
+    /// A process the user started by hand (`clogsim run --attach`): watched through the pid
+    /// it announces in its `hello`, asked to stop but never killed.
+    Attached {
+        /// Participant name for messages.
+        name: String,
+        /// Its pid, once its `hello` told it.
+        pid: Option<u32>,
+    },
     /// A thread of this process (in-process mode).
     Thread {
         /// Participant name for messages.
@@ -97,19 +105,43 @@ impl Peer {
         }
     }
 
-    /// Participant name.
-    pub fn name(&self) -> &str {
-        match self {
-            Peer::Process { name, .. } | Peer::Thread { name, .. } => name,
+    /// A participant started by hand, not yet heard of.
+    pub fn attached(name: &str) -> Peer {
+        Peer::Attached {
+            name: name.to_owned(),
+            pid: None,
         }
     }
 
-    /// Process id (the coordinator's own for a thread).
+    /// Participant name.
+    pub fn name(&self) -> &str {
+        match self {
+            Peer::Process { name, .. }
+            | Peer::Thread { name, .. }
+            | Peer::Attached { name, .. } => name,
+        }
+    }
+
+    /// Process id (the coordinator's own for a thread, 0 for an attached participant that has
+    /// not said hello).
     pub fn pid(&self) -> u32 {
         match self {
             Peer::Process { child, .. } => child.id(),
+            Peer::Attached { pid, .. } => pid.unwrap_or(0),
             Peer::Thread { .. } => std::process::id(),
         }
+    }
+
+    /// Learns the pid of an attached participant (from its `hello`); no effect on others.
+    pub fn set_attached_pid(&mut self, announced: u32) {
+        if let Peer::Attached { pid, .. } = self {
+            *pid = Some(announced);
+        }
+    }
+
+    /// Whether the user started it (`--attach`).
+    pub fn is_attached(&self) -> bool {
+        matches!(self, Peer::Attached { .. })
     }
 
     /// `Some(description)` if the participant has ended.
@@ -120,6 +152,9 @@ impl Peer {
                 Ok(None) => None,
                 Err(e) => Some(format!("cannot be waited for: {e}")),
             },
+            Peer::Attached { pid, .. } => pid.filter(|&p| !process_alive(p)).map(|_| {
+                "ended (a participant started by hand: its own terminal shows why)".to_owned()
+            }),
             Peer::Thread { handle, .. } => {
                 let finished = handle.as_ref().is_none_or(|h| h.is_finished());
                 if !finished {
@@ -149,7 +184,10 @@ impl Peer {
             std::thread::sleep(Duration::from_millis(20));
         }
         self.kill();
-        self.ended().unwrap_or_else(|| "did not end".into())
+        self.ended().unwrap_or_else(|| match self {
+            Peer::Attached { .. } => "still running (started by hand, not killed)".into(),
+            _ => "did not end".into(),
+        })
     }
 
     /// Kills the process (SIGKILL, then reaps it) or cancels the thread.
@@ -165,8 +203,20 @@ impl Peer {
                     let _ = h.join();
                 }
             }
+            // Not ours to kill: it was asked to stop, and exits when this process goes.
+            Peer::Attached { .. } => {}
         }
     }
+}
+
+/// Whether process `pid` exists (signal 0 probes without sending anything).
+pub fn process_alive(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: kill with signal 0 only checks that the process exists.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
 /// A `Command` for `exe` whose child inherits only stdin, stdout and stderr. Use it for every
@@ -254,4 +304,27 @@ pub fn find_executable(name: &str, env_var: &str) -> Result<PathBuf, String> {
         "cannot find the `{name}` executable (looked in {}); build it with `cargo build --release --workspace`, or set {env_var}",
         looked.join(", ")
     ))
+}
+
+/// Finds the program of a scene's `[participants]` entry: a path containing `/` relative to
+/// the current directory, a bare name on `PATH`.
+pub fn find_program(program: &str, field: &str) -> Result<PathBuf, String> {
+    if program.contains('/') {
+        let p = PathBuf::from(program);
+        return if p.is_file() {
+            Ok(p)
+        } else {
+            Err(format!(
+                "{field}: `{program}` is not a file (a path with `/` is taken relative to the directory clogsim runs in: {})",
+                std::env::current_dir().map_or_else(|_| "?".into(), |d| d.display().to_string())
+            ))
+        };
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .map(|d| d.join(program))
+        .find(|c| c.is_file())
+        .ok_or_else(|| {
+            format!("{field}: `{program}` not found on PATH (give a path, e.g. ./{program})")
+        })
 }

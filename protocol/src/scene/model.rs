@@ -21,6 +21,32 @@ pub struct Scene {
     pub capsules: Option<Capsules>,
     /// Run control: steps, stop rules, output.
     pub run: RunControl,
+    /// Which programs play the participants; absent: the built-in `fluid-proc` and
+    /// `membrane-proc`.
+    #[serde(default, skip_serializing_if = "ParticipantPrograms::is_builtin")]
+    pub participants: ParticipantPrograms,
+}
+
+/// The programs `clogsim run` starts as participants, each any executable that speaks the
+/// protocol (docs/PROTOCOL.md): the program, then its own arguments; clogsim appends
+/// `--run-id HEX --threads N --coordinator-pid PID`. A program path containing `/` is taken
+/// relative to the directory clogsim runs in, a bare name is looked up on `PATH`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticipantPrograms {
+    /// The fluid participant (default: `fluid-proc` next to `clogsim`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fluid: Option<Vec<String>>,
+    /// The membrane participant (default: `membrane-proc` next to `clogsim`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub membrane: Option<Vec<String>>,
+}
+
+impl ParticipantPrograms {
+    /// Whether both participants are the built-in ones.
+    pub fn is_builtin(&self) -> bool {
+        self.fluid.is_none() && self.membrane.is_none()
+    }
 }
 
 /// A lattice axis.
@@ -283,9 +309,22 @@ pub struct RunControl {
     /// SIGTERM).
     #[serde(default)]
     pub checkpoint_interval: u64,
+    /// Steps between samples of the live observables service (`clogsim watch`,
+    /// docs/PROTOCOL.md "Observables"); a multiple of `status_interval`; 0 = none. Default:
+    /// every status record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observables_interval: Option<u64>,
     /// Clog detection (scenes with capsules and a constriction).
     #[serde(default)]
     pub clog: ClogCriterion,
+}
+
+impl RunControl {
+    /// Steps between live observables samples (0 = none): `observables_interval`, or the
+    /// status interval.
+    pub fn observables_every(&self) -> u64 {
+        self.observables_interval.unwrap_or(self.status_interval)
+    }
 }
 
 /// The clog criterion (docs/CLOGGING.md). Time is measured in flow-through times of the

@@ -145,6 +145,39 @@ pub fn validate(scene: &Scene) -> Result<(), FieldProblem> {
         positive("run.steady_tolerance", t)?;
     }
     positive("run.stall_timeout_s", r.stall_timeout_s)?;
+    if let Some(k) = r.observables_interval
+        && k % r.status_interval != 0
+    {
+        return Err(problem(
+            "run.observables_interval",
+            k,
+            &format!(
+                "must be 0 (none) or a multiple of run.status_interval = {} (observables are sampled at status records)",
+                r.status_interval
+            ),
+        ));
+    }
+    for (field, program) in [
+        ("participants.fluid", &scene.participants.fluid),
+        ("participants.membrane", &scene.participants.membrane),
+    ] {
+        if let Some(p) = program
+            && p.first().is_none_or(|exe| exe.trim().is_empty())
+        {
+            return Err(problem(
+                field,
+                format!("{p:?}"),
+                "must be [\"program\", \"argument\", …] with a program name or path first",
+            ));
+        }
+    }
+    if scene.participants.membrane.is_some() && scene.capsules.is_none() {
+        return Err(problem(
+            "participants.membrane",
+            format!("{:?}", scene.participants.membrane),
+            "needs a [capsules] section: a scene without capsules runs no membrane participant",
+        ));
+    }
     let clog = &r.clog;
     positive("run.clog.window", clog.window)?;
     positive("run.clog.blockage", clog.blockage)?;

@@ -1,0 +1,326 @@
+//! `clogsim ps` and `clogsim watch`: finding the simulations running on this machine and
+//! following one live, through the observables service every run publishes
+//! (docs/PROTOCOL.md "Observables"). An observer only reads: it cannot slow a run down.
+
+use std::io::{IsTerminal, Write};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use protocol::discovery::list_runs;
+use protocol::observables::{CAPSULE_COLUMNS, CapsuleColumn, ObservablesHeader, RunPhase};
+use protocol::services::{ServiceError, Side, make_node, observables_service};
+
+use crate::run::peer::process_alive;
+
+/// Why `ps` or `watch` could not do its job.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// iceoryx2 services or ports.
+    #[error(transparent)]
+    Service(#[from] ServiceError),
+    /// No run matched.
+    #[error("{0}")]
+    NotFound(String),
+}
+
+/// A run as seen through its observables: the latest sample, if one came.
+pub struct Sighting {
+    /// Run id.
+    pub run_id: u64,
+    /// The latest header and per-capsule rows.
+    pub latest: Option<(ObservablesHeader, Vec<f64>)>,
+}
+
+impl Sighting {
+    /// Whether the publishing coordinator still exists (unknown before the first sample).
+    pub fn alive(&self) -> bool {
+        self.latest
+            .as_ref()
+            .is_none_or(|(h, _)| process_alive(h.pid))
+    }
+}
+
+type ObservablesSubscriber = Subscriber<ipc::Service, [f64], ObservablesHeader>;
+
+fn subscribe(node: &Node<ipc::Service>, run_id: u64) -> Result<ObservablesSubscriber, LiveError> {
+    let service = observables_service(node, run_id, Side::Open)?;
+    service.subscriber_builder().create().map_err(|e| {
+        LiveError::Service(ServiceError::Iceoryx {
+            service: format!("clogsim/{run_id:016x}/observables"),
+            action: "create subscriber",
+            detail: format!("{e:?}"),
+        })
+    })
+}
+
+/// Takes every waiting sample; returns the newest.
+fn newest(sub: &ObservablesSubscriber) -> Result<Option<(ObservablesHeader, Vec<f64>)>, LiveError> {
+    let mut latest = None;
+    loop {
+        let sample = sub.receive().map_err(|e| {
+            LiveError::Service(ServiceError::Iceoryx {
+                service: "observables".into(),
+                action: "receive",
+                detail: format!("{e:?}"),
+            })
+        })?;
+        let Some(sample) = sample else {
+            return Ok(latest);
+        };
+        latest = Some((*sample.user_header(), sample.payload().to_vec()));
+    }
+}
+
+/// Every run with an observables service on this machine, with its latest sample (waiting up
+/// to `wait` for runs that have not answered yet). Services left by crashed runs are cleaned
+/// up first.
+pub fn find_runs(wait: Duration) -> Result<Vec<Sighting>, LiveError> {
+    let node = make_node::<ipc::Service>(&format!("clogsim-observer-{}", std::process::id()))?;
+    node.try_cleanup_dead_nodes();
+    let mut subs = Vec::new();
+    for id in list_runs::<ipc::Service>()? {
+        // A run may end between listing and opening: skip it.
+        if let Ok(s) = subscribe(&node, id) {
+            subs.push((id, s, None));
+        }
+    }
+    let deadline = Instant::now() + wait;
+    loop {
+        for (_, sub, latest) in subs.iter_mut() {
+            if let Some(s) = newest(sub)? {
+                *latest = Some(s);
+            }
+        }
+        if subs.iter().all(|(_, _, l)| l.is_some()) || Instant::now() >= deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(subs
+        .into_iter()
+        .map(|(run_id, _, latest)| Sighting { run_id, latest })
+        .collect())
+}
+
+/// One line about a run: step and limit, speed, ETA, phase and clog state, N(t), health.
+pub fn describe(h: &ObservablesHeader) -> String {
+    let phase = h.run_phase().map_or("?", |p| p.name());
+    let clog = h.clog_code().map_or("?", |c| c.name());
+    let mut line = format!(
+        "step {}/{} ({:.1} %)",
+        h.header.step,
+        h.total_steps,
+        100.0 * h.header.step as f64 / h.total_steps.max(1) as f64
+    );
+    if h.steps_per_second.is_finite() && h.steps_per_second > 0.0 {
+        let eta = h.total_steps.saturating_sub(h.header.step) as f64 / h.steps_per_second;
+        line += &format!(", {:.0} steps/s, ETA {}", h.steps_per_second, hms(eta));
+    }
+    line += &format!("  {phase}");
+    if h.initial_capsules > 0 {
+        line += &format!(
+            ", {clog}{}  N = {}/{}  present {}",
+            if h.blocked == 1 { " (blocked)" } else { "" },
+            h.escapees,
+            h.initial_capsules,
+            h.present
+        );
+        if h.flow_throughs.is_finite() {
+            line += &format!(
+                "  τ = {:.2} t_c (still {:.2})",
+                h.flow_throughs, h.since_progress
+            );
+        }
+        if h.max_volume_drift.is_finite() {
+            line += &format!("  ΔV/V₀ ≤ {:.1e}", h.max_volume_drift);
+        }
+        if h.min_gap.is_finite() {
+            line += &format!("  gap ≥ {:.2}", h.min_gap);
+        }
+    }
+    if h.flow_rate.is_finite() {
+        line += &format!("  Q = {:.4e}", h.flow_rate);
+    }
+    line
+}
+
+fn hms(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// The per-capsule table of a sample: index, centroid, velocity z, D, ΔV/V₀ (present ones).
+pub fn capsule_table(h: &ObservablesHeader, rows: &[f64]) -> String {
+    let columns = (h.columns as usize).max(1);
+    let mut out = String::from("capsule       x        y        z     u_z         D     ΔV/V₀\n");
+    for (k, row) in rows.chunks(columns).enumerate() {
+        if columns < CAPSULE_COLUMNS || row[CapsuleColumn::CentroidZ as usize].is_nan() {
+            continue;
+        }
+        let c = |col: CapsuleColumn| row[col as usize];
+        out += &format!(
+            "{k:>7} {:>8.3} {:>8.3} {:>8.3} {:>9.2e} {:>8.4} {:>9.1e}\n",
+            c(CapsuleColumn::CentroidX),
+            c(CapsuleColumn::CentroidY),
+            c(CapsuleColumn::CentroidZ),
+            c(CapsuleColumn::VelocityZ),
+            c(CapsuleColumn::TaylorDeformation),
+            c(CapsuleColumn::VolumeDrift),
+        );
+    }
+    out
+}
+
+/// `clogsim ps`: prints the running simulations, one per line.
+pub fn print_runs(wait: Duration) -> Result<(), LiveError> {
+    let runs = find_runs(wait)?;
+    let (alive, gone): (Vec<_>, Vec<_>) = runs.into_iter().partition(Sighting::alive);
+    if alive.is_empty() {
+        println!("no clogsim simulation is running on this machine");
+    } else {
+        println!(
+            "{:<16}  {:<28}  {:>8}  {:<24}  STATUS",
+            "RUN", "SCENE", "PID", "STATE"
+        );
+    }
+    for r in &alive {
+        match &r.latest {
+            Some((h, _)) => println!(
+                "{:016x}  {:<28}  {:>8}  {:<24}  {}",
+                r.run_id,
+                h.scene_name(),
+                h.pid,
+                state_of(h),
+                describe(h)
+            ),
+            None => println!(
+                "{:016x}  {:<28}  {:>8}  {:<24}  no sample within {:.1} s",
+                r.run_id,
+                "?",
+                "?",
+                "starting?",
+                wait.as_secs_f64()
+            ),
+        }
+    }
+    if !gone.is_empty() {
+        println!(
+            "({} finished run(s) whose services are still listed are not shown)",
+            gone.len()
+        );
+    }
+    Ok(())
+}
+
+fn state_of(h: &ObservablesHeader) -> String {
+    let phase = h.run_phase().map_or("?", |p| p.name());
+    match h.clog_code() {
+        Some(c) if h.initial_capsules > 0 => format!("{phase}, {}", c.name()),
+        _ => phase.to_owned(),
+    }
+}
+
+/// Picks the run `which` names (a run id prefix or a scene name) among the live ones; without
+/// `which`, the only one.
+fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
+    let alive: Vec<&Sighting> = runs.iter().filter(|r| r.alive()).collect();
+    let list = || {
+        alive
+            .iter()
+            .map(|r| {
+                let name = r
+                    .latest
+                    .as_ref()
+                    .map_or_else(|| "?".into(), |(h, _)| h.scene_name());
+                format!("  {:016x}  {name}", r.run_id)
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let chosen: Vec<&&Sighting> = match which {
+        None => alive.iter().collect(),
+        Some(w) => alive
+            .iter()
+            .filter(|r| {
+                format!("{:016x}", r.run_id).starts_with(&w.to_ascii_lowercase())
+                    || r.latest.as_ref().is_some_and(|(h, _)| h.scene_name() == w)
+            })
+            .collect(),
+    };
+    match (chosen.as_slice(), which) {
+        ([one], _) => Ok(one.run_id),
+        ([], _) if alive.is_empty() => Err(LiveError::NotFound(
+            "no clogsim simulation is running on this machine (start one with `clogsim run SCENE`)"
+                .into(),
+        )),
+        ([], Some(w)) => Err(LiveError::NotFound(format!(
+            "no running simulation matches `{w}`; running:\n{}",
+            list()
+        ))),
+        (_, _) => Err(LiveError::NotFound(format!(
+            "several simulations are running: name one (run id prefix or scene name):\n{}",
+            list()
+        ))),
+    }
+}
+
+/// `clogsim watch`: follows run `which` (see [`pick`]) until it ends, one status line per
+/// sample (redrawn in place on a terminal); with `once`, prints the latest sample and its
+/// capsule table and returns.
+pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), LiveError> {
+    let runs = find_runs(Duration::from_millis(500))?;
+    let run_id = pick(&runs, which)?;
+    let node = make_node::<ipc::Service>(&format!("clogsim-watch-{}", std::process::id()))?;
+    let sub = subscribe(&node, run_id)?;
+    let tty = std::io::stderr().is_terminal();
+    let started = Instant::now();
+    let mut last_heard = Instant::now();
+    let mut pid = None;
+    loop {
+        if let Some((h, rows)) = newest(&sub)? {
+            last_heard = Instant::now();
+            pid = Some(h.pid);
+            let line = format!("{:016x} {}: {}", run_id, h.scene_name(), describe(&h));
+            if once {
+                println!("{line}");
+                if h.initial_capsules > 0 {
+                    print!("{}", capsule_table(&h, &rows));
+                }
+                return Ok(());
+            }
+            let ended = h
+                .run_phase()
+                .is_some_and(|p| !matches!(p, RunPhase::Starting | RunPhase::Running));
+            if tty {
+                eprint!("\r\x1b[2K{line}");
+                if ended {
+                    eprintln!();
+                }
+                let _ = std::io::stderr().flush();
+            } else {
+                println!("{line}");
+            }
+            if ended {
+                return Ok(());
+            }
+        }
+        if pid.is_none() && started.elapsed() > wait {
+            return Err(LiveError::NotFound(format!(
+                "run {run_id:016x} published nothing within {:.1} s",
+                wait.as_secs_f64()
+            )));
+        }
+        if let Some(p) = pid
+            && !process_alive(p)
+            && last_heard.elapsed() > Duration::from_secs(2)
+        {
+            if tty {
+                eprintln!();
+            }
+            println!("run {run_id:016x}: its coordinator (pid {p}) is gone");
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

@@ -1,0 +1,356 @@
+//! The open side of the contract (docs/PROTOCOL.md): observers attach to a running simulation
+//! through its observables service and see what the results file later holds; an observer
+//! that never reads changes nothing; a participant started by hand is attached; a participant
+//! of another protocol or iceoryx2 version is refused with the versions expected.
+
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use clogsim_tests::{executable, two_capsule_channel};
+use coordinator::output::read_capsule_series;
+use coordinator::run::{Role, RunError, RunOptions, RunSummary, run_scene};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use protocol::discovery::list_runs;
+use protocol::messages::{Header, MembraneStatus, MessageKind, ParticipantState, encode_message};
+use protocol::observables::{CAPSULE_COLUMNS, CapsuleColumn, ObservablesHeader, RunPhase};
+use protocol::scene::{Scene, parse_scene};
+use protocol::services::{MembraneServices, Side, make_node, observables_service};
+
+type Observer = Subscriber<ipc::Service, [f64], ObservablesHeader>;
+
+/// The two-capsule channel named `name`, `steps` steps, status (and observables) every 50.
+fn channel(name: &str, steps: u64) -> Scene {
+    let run = format!(
+        "steps = {steps}\nstatus_interval = 50\nfinal_fields = false\nstall_timeout_s = 30.0"
+    );
+    let text = two_capsule_channel(name, &run);
+    parse_scene(&text, "live (test)", name, &[]).unwrap_or_else(|e| panic!("scene: {e}"))
+}
+
+fn options(dir: &std::path::Path, attach: Vec<Role>) -> RunOptions {
+    // SAFETY: set before any run starts; every test sets the same values.
+    unsafe {
+        std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc"));
+        std::env::set_var("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"));
+    }
+    RunOptions {
+        out_dir: dir.to_path_buf(),
+        threads: 1,
+        quiet: true,
+        attach,
+        attach_timeout: Duration::from_secs(30),
+        ..RunOptions::default()
+    }
+}
+
+fn start(scene: Scene, opts: RunOptions) -> JoinHandle<Result<RunSummary, RunError>> {
+    std::thread::spawn(move || run_scene(&scene, &opts))
+}
+
+/// Finds the run of scene `name` among this machine's runs and subscribes to its observables
+/// (every run listed is subscribed to at once: other tests run beside this one).
+fn observe(node: &Node<ipc::Service>, name: &str) -> (u64, Observer, ObservablesHeader) {
+    let t = Instant::now();
+    let mut subs: Vec<(u64, Option<Observer>)> = Vec::new();
+    while t.elapsed() < Duration::from_secs(30) {
+        for id in list_runs::<ipc::Service>().unwrap_or_default() {
+            if subs.iter().any(|(k, _)| *k == id) {
+                continue;
+            }
+            let sub = observables_service(node, id, Side::Open)
+                .ok()
+                .and_then(|service| service.subscriber_builder().create().ok());
+            subs.push((id, sub));
+        }
+        // The coordinator hands its latest sample to late joiners within 100 ms.
+        for (id, slot) in subs.iter_mut() {
+            let Some(sub) = slot.as_ref() else { continue };
+            if let Ok(Some(s)) = sub.receive() {
+                let h = *s.user_header();
+                drop(s);
+                if h.scene_name() == name {
+                    let sub = slot.take().expect("subscriber");
+                    return (*id, sub, h);
+                }
+                *slot = None; // another test's run
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("no run of scene {name} appeared within 30 s");
+}
+
+#[test]
+fn an_observer_joining_mid_run_sees_what_the_results_file_records() {
+    let name = format!("live-observed-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let run = start(channel(&name, 6000), options(dir.path(), vec![]));
+    let node = make_node::<ipc::Service>("observer-test").unwrap();
+    let (run_id, sub, first) = observe(&node, &name);
+    assert_eq!(first.header.run_id, run_id);
+    assert_eq!(first.initial_capsules, 2);
+    assert_eq!(first.columns as usize, CAPSULE_COLUMNS);
+    assert_eq!(
+        first.pid,
+        std::process::id(),
+        "the coordinator runs in this test process"
+    );
+    let mut samples: Vec<(ObservablesHeader, Vec<f64>)> = vec![(first, Vec::new())];
+    let t = Instant::now();
+    loop {
+        assert!(t.elapsed() < Duration::from_secs(120), "run did not end");
+        match sub.receive().unwrap() {
+            Some(s) => {
+                let h = *s.user_header();
+                samples.push((h, s.payload().to_vec()));
+                if h.run_phase() == Some(RunPhase::Finished) {
+                    break;
+                }
+            }
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    let summary = run.join().unwrap().unwrap_or_else(|e| panic!("run: {e}"));
+    assert_eq!(summary.run_id, run_id);
+    let running: Vec<_> = samples
+        .iter()
+        .filter(|(h, _)| h.run_phase() == Some(RunPhase::Running))
+        .collect();
+    assert!(
+        running.len() >= 10,
+        "only {} running samples",
+        running.len()
+    );
+    for w in running.windows(2) {
+        assert!(w[1].0.header.step > w[0].0.header.step, "steps increase");
+    }
+    let series = read_capsule_series(&dir.path().join("results.h5")).unwrap();
+    for (h, rows) in &running {
+        let step = h.header.step;
+        assert_eq!(step % 50, 0, "samples at status records");
+        assert_eq!(rows.len(), 2 * CAPSULE_COLUMNS);
+        assert!(h.flow_rate > 0.0 && h.mass > 0.0);
+        assert!(h.max_volume_drift.is_finite() && h.max_volume_drift < 0.05);
+        // Bit for bit what results.h5 holds for that step.
+        let row = series
+            .step
+            .iter()
+            .position(|&s| s == step)
+            .expect("step in series");
+        for k in 0..2 {
+            let c = &rows[k * CAPSULE_COLUMNS..(k + 1) * CAPSULE_COLUMNS];
+            for (col, v) in [
+                (CapsuleColumn::CentroidX, series.centroid[row][k][0]),
+                (CapsuleColumn::CentroidZ, series.centroid[row][k][2]),
+                (CapsuleColumn::VelocityZ, series.velocity[row][k][2]),
+                (
+                    CapsuleColumn::TaylorDeformation,
+                    series.taylor_deformation[row][k],
+                ),
+                (CapsuleColumn::VolumeDrift, series.volume_drift[row][k]),
+            ] {
+                assert_eq!(
+                    c[col as usize].to_bits(),
+                    v.to_bits(),
+                    "step {step} capsule {k} {col:?}"
+                );
+            }
+        }
+    }
+    // The capsules move downstream between the first and the last sample.
+    let (a, b) = (&running[0].1, &running[running.len() - 1].1);
+    for k in 0..2 {
+        let z = CapsuleColumn::CentroidZ as usize + k * CAPSULE_COLUMNS;
+        assert!(b[z] > a[z] + 1.0, "capsule {k}: z {} → {}", a[z], b[z]);
+    }
+    let last = samples.last().unwrap().0;
+    assert_eq!(last.header.step, summary.steps);
+}
+
+#[test]
+fn an_observer_that_never_reads_changes_no_result() {
+    let name = format!("live-stuck-{}", std::process::id());
+    let quiet_dir = tempfile::tempdir().unwrap();
+    let observed_dir = tempfile::tempdir().unwrap();
+    run_scene(&channel(&name, 2000), &options(quiet_dir.path(), vec![]))
+        .unwrap_or_else(|e| panic!("unobserved run: {e}"));
+    let run = start(channel(&name, 2000), options(observed_dir.path(), vec![]));
+    let node = make_node::<ipc::Service>("stuck-observer-test").unwrap();
+    // Subscribes, takes one sample, then never reads again while 40 more are published
+    // (more than its buffer of 16) and holds a borrowed sample all along.
+    let (_, sub, _) = observe(&node, &name);
+    let held = loop {
+        if let Some(s) = sub.receive().unwrap() {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    run.join()
+        .unwrap()
+        .unwrap_or_else(|e| panic!("observed run: {e}"));
+    drop(held);
+    let a = read_capsule_series(&quiet_dir.path().join("results.h5")).unwrap();
+    let b = read_capsule_series(&observed_dir.path().join("results.h5")).unwrap();
+    assert_eq!(a.step, b.step);
+    let bits = |s: &coordinator::output::CapsuleSeries| -> Vec<u64> {
+        s.centroid
+            .iter()
+            .chain(&s.velocity)
+            .flatten()
+            .flatten()
+            .chain(s.volume_drift.iter().flatten())
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b), "an observer changed the results");
+}
+
+/// Runs the two-capsule scene with the membrane attached, plays that membrane's `hello` with
+/// `message` and header version `version`, and returns the run's error.
+fn refused_membrane(tag: &str, version: u32, message: &str) -> String {
+    let name = format!("live-{tag}-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let run = start(
+        channel(&name, 100),
+        options(dir.path(), vec![Role::Membrane]),
+    );
+    let node = make_node::<ipc::Service>(&format!("impostor-{tag}")).unwrap();
+    let (run_id, _sub, _) = observe(&node, &name);
+    let services = MembraneServices::new(&node, run_id, Side::Open).unwrap();
+    let status = services.status.publisher_builder().create().unwrap();
+    let wake = services
+        .coordinator_wake
+        .notifier_builder()
+        .create()
+        .unwrap();
+    let mut hello = MembraneStatus {
+        header: Header::new(MessageKind::MembraneStatus, run_id, 0),
+        state: ParticipantState::Hello as u32,
+        message: encode_message(message),
+        ..MembraneStatus::default()
+    };
+    hello.header.version = version;
+    status.send_copy(hello).unwrap();
+    wake.notify().unwrap();
+    let err = match run.join().unwrap() {
+        Ok(_) => panic!("the impostor was accepted"),
+        Err(e) => e.to_string(),
+    };
+    let results = dir.path().join("results.h5");
+    let state = hdf5::File::open(&results)
+        .and_then(|f| f.attr("run_state"))
+        .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
+        .unwrap();
+    assert!(state.as_str().starts_with("failed:"), "{}", state.as_str());
+    err
+}
+
+#[test]
+fn a_participant_with_another_iceoryx2_is_refused_with_the_version_expected() {
+    let e = refused_membrane(
+        "ice",
+        protocol::messages::PROTOCOL_VERSION,
+        "impostor 1.0; iceoryx2 0.9.3; pid 1",
+    );
+    assert!(
+        e.contains("iceoryx2 0.9.3") && e.contains("needs iceoryx2 0.10.0 exactly"),
+        "{e}"
+    );
+    let e = refused_membrane(
+        "silent",
+        protocol::messages::PROTOCOL_VERSION,
+        "impostor 1.0",
+    );
+    assert!(
+        e.contains("did not say which iceoryx2") && e.contains("0.10.0"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_participant_of_another_protocol_version_is_refused_with_the_version_expected() {
+    let e = refused_membrane("proto", 3, "impostor 1.0; iceoryx2 0.10.0");
+    assert!(
+        e.contains("protocol version 3 received")
+            && e.contains(&format!(
+                "version {} expected",
+                protocol::messages::PROTOCOL_VERSION
+            )),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_participant_of_another_protocol_version_cannot_open_the_services_and_is_told_why() {
+    // A participant requiring version 3 on services that carry version 4 is refused by
+    // iceoryx2 itself (IncompatibleAttributes); ours says which version the run speaks.
+    use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
+    let name = format!("live-open-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let mut opts = options(dir.path(), vec![Role::Membrane]);
+    opts.attach_timeout = Duration::from_secs(3);
+    let run = start(channel(&name, 100), opts);
+    let node = make_node::<ipc::Service>("old-participant").unwrap();
+    let (run_id, _sub, _) = observe(&node, &name);
+    let key = AttributeKey::try_from(protocol::services::PROTOCOL_ATTRIBUTE).unwrap();
+    let three = AttributeValue::try_from("3").unwrap();
+    let old = AttributeVerifier::new().require(&key, &three).unwrap();
+    let service_name = protocol::services::ServiceNames::new(run_id).membrane_status();
+    let opened = node
+        .service_builder(&service_name.as_str().try_into().unwrap())
+        .publish_subscribe::<MembraneStatus>()
+        .open_with_attributes(&old);
+    assert!(
+        opened.is_err(),
+        "a version-3 participant opened a version-4 service"
+    );
+    assert_eq!(
+        protocol::discovery::protocol_version_of_run::<ipc::Service>(run_id).unwrap(),
+        Some(protocol::messages::PROTOCOL_VERSION.to_string())
+    );
+    // Nobody else says hello: the run gives up after its (here shortened) attach timeout.
+    let e = run.join().unwrap().map(|_| ()).unwrap_err().to_string();
+    assert!(
+        e.contains("membrane-proc (attached)") && e.contains("nothing heard"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_membrane_started_by_hand_is_attached_and_the_run_completes() {
+    let name = format!("live-attached-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let run = start(
+        channel(&name, 300),
+        options(dir.path(), vec![Role::Membrane]),
+    );
+    let node = make_node::<ipc::Service>("attach-test").unwrap();
+    let (run_id, _sub, _) = observe(&node, &name);
+    let mut membrane = std::process::Command::new(executable("membrane-proc"))
+        .args([
+            "--run-id",
+            &format!("{run_id:016x}"),
+            "--threads",
+            "1",
+            "--coordinator-pid",
+            &std::process::id().to_string(),
+        ])
+        .spawn()
+        .unwrap();
+    let summary = run.join().unwrap().unwrap_or_else(|e| panic!("run: {e}"));
+    assert_eq!(summary.steps, 300);
+    assert!(
+        summary
+            .participants
+            .iter()
+            .any(|p| p.starts_with("membrane-proc ")),
+        "{:?}",
+        summary.participants
+    );
+    let status = membrane.wait().unwrap();
+    assert!(
+        status.success(),
+        "the attached membrane exits 0 after `stop`: {status}"
+    );
+}
