@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod bench_coupled;
 pub mod bench_membrane;
+pub mod bench_observer;
 pub mod check;
 pub mod clog;
 pub mod live;

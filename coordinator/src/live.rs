@@ -41,9 +41,14 @@ impl Sighting {
     }
 }
 
-type ObservablesSubscriber = Subscriber<ipc::Service, [f64], ObservablesHeader>;
+/// A subscriber of a run's observables.
+pub type ObservablesSubscriber = Subscriber<ipc::Service, [f64], ObservablesHeader>;
 
-fn subscribe(node: &Node<ipc::Service>, run_id: u64) -> Result<ObservablesSubscriber, LiveError> {
+/// Subscribes to the observables of run `run_id`.
+pub fn subscribe(
+    node: &Node<ipc::Service>,
+    run_id: u64,
+) -> Result<ObservablesSubscriber, LiveError> {
     let service = observables_service(node, run_id, Side::Open)?;
     service.subscriber_builder().create().map_err(|e| {
         LiveError::Service(ServiceError::Iceoryx {
@@ -101,6 +106,41 @@ pub fn find_runs(wait: Duration) -> Result<Vec<Sighting>, LiveError> {
         .into_iter()
         .map(|(run_id, _, latest)| Sighting { run_id, latest })
         .collect())
+}
+
+/// Waits up to `timeout` for a run of scene `scene` to appear on this machine and subscribes
+/// to its observables; returns its id, the subscriber and the first sample's header. Every run
+/// listed is subscribed to at once, so other runs beside it cost nothing.
+pub fn subscribe_by_scene(
+    node: &Node<ipc::Service>,
+    scene: &str,
+    timeout: Duration,
+) -> Result<Option<(u64, ObservablesSubscriber, ObservablesHeader)>, LiveError> {
+    let t = Instant::now();
+    let mut subs: Vec<(u64, Option<ObservablesSubscriber>)> = Vec::new();
+    while t.elapsed() < timeout {
+        for id in list_runs::<ipc::Service>()? {
+            if subs.iter().all(|(k, _)| *k != id) {
+                subs.push((id, subscribe(node, id).ok()));
+            }
+        }
+        for (id, slot) in subs.iter_mut() {
+            let Some(sub) = slot.as_ref() else { continue };
+            let Ok(Some(sample)) = sub.receive() else {
+                continue;
+            };
+            let h = *sample.user_header();
+            drop(sample);
+            if h.scene_name() == scene {
+                if let Some(sub) = slot.take() {
+                    return Ok(Some((*id, sub, h)));
+                }
+            }
+            *slot = None; // another scene's run
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(None)
 }
 
 /// One line about a run: step and limit, speed, ETA, phase and clog state, N(t), health.

@@ -203,6 +203,25 @@ enum ReportCmd {
 
 #[derive(Subcommand, Debug)]
 enum BenchCmd {
+    /// Cost of live observers: the paper scene with no observer, a stuck one (never reads) and
+    /// a reading one, alternated; ms/step, ratios, and whether the results stay bit-identical.
+    Observer {
+        /// Steps per run.
+        #[arg(long, default_value_t = 300)]
+        steps: u64,
+        /// Runs per mode (alternated).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Steps between observables samples.
+        #[arg(long, default_value_t = 10)]
+        interval: u64,
+        /// Threads per participant (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time per step of the coupled paper channel with 38 capsules, participants as processes
     /// and in-process side by side, split into LBM / IBM / membrane / exchange.
     Coupled {
@@ -403,6 +422,29 @@ fn dispatch(cli: Cli) -> Result<()> {
                 txt.display(),
                 png.display()
             );
+            Ok(())
+        }
+        Cmd::Bench {
+            which:
+                BenchCmd::Observer {
+                    steps,
+                    repeats,
+                    interval,
+                    threads,
+                    json,
+                },
+        } => {
+            let b = coordinator::bench_observer::bench_observer(
+                steps.max(1),
+                repeats.max(1),
+                interval,
+                threads,
+            )?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&b)?);
+            } else {
+                print!("{}", coordinator::bench_observer::format_observer_bench(&b));
+            }
             Ok(())
         }
         Cmd::Bench {

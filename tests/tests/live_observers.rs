@@ -7,15 +7,15 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use clogsim_tests::{executable, two_capsule_channel};
+use coordinator::live::subscribe_by_scene;
 use coordinator::output::read_capsule_series;
 use coordinator::run::{Role, RunError, RunOptions, RunSummary, run_scene};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use protocol::discovery::list_runs;
 use protocol::messages::{Header, MembraneStatus, MessageKind, ParticipantState, encode_message};
 use protocol::observables::{CAPSULE_COLUMNS, CapsuleColumn, ObservablesHeader, RunPhase};
 use protocol::scene::{Scene, parse_scene};
-use protocol::services::{MembraneServices, Side, make_node, observables_service};
+use protocol::services::{MembraneServices, Side, make_node};
 
 type Observer = Subscriber<ipc::Service, [f64], ObservablesHeader>;
 
@@ -48,37 +48,11 @@ fn start(scene: Scene, opts: RunOptions) -> JoinHandle<Result<RunSummary, RunErr
     std::thread::spawn(move || run_scene(&scene, &opts))
 }
 
-/// Finds the run of scene `name` among this machine's runs and subscribes to its observables
-/// (every run listed is subscribed to at once: other tests run beside this one).
+/// Finds the run of scene `name` among this machine's runs and subscribes to its observables.
 fn observe(node: &Node<ipc::Service>, name: &str) -> (u64, Observer, ObservablesHeader) {
-    let t = Instant::now();
-    let mut subs: Vec<(u64, Option<Observer>)> = Vec::new();
-    while t.elapsed() < Duration::from_secs(30) {
-        for id in list_runs::<ipc::Service>().unwrap_or_default() {
-            if subs.iter().any(|(k, _)| *k == id) {
-                continue;
-            }
-            let sub = observables_service(node, id, Side::Open)
-                .ok()
-                .and_then(|service| service.subscriber_builder().create().ok());
-            subs.push((id, sub));
-        }
-        // The coordinator hands its latest sample to late joiners within 100 ms.
-        for (id, slot) in subs.iter_mut() {
-            let Some(sub) = slot.as_ref() else { continue };
-            if let Ok(Some(s)) = sub.receive() {
-                let h = *s.user_header();
-                drop(s);
-                if h.scene_name() == name {
-                    let sub = slot.take().expect("subscriber");
-                    return (*id, sub, h);
-                }
-                *slot = None; // another test's run
-            }
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("no run of scene {name} appeared within 30 s");
+    subscribe_by_scene(node, name, Duration::from_secs(30))
+        .unwrap_or_else(|e| panic!("observing: {e}"))
+        .unwrap_or_else(|| panic!("no run of scene {name} appeared within 30 s"))
 }
 
 #[test]
