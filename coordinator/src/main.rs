@@ -550,6 +550,16 @@ fn print_summary(summary: &RunSummary, out_dir: &std::path::Path) {
             c.reason
         );
     }
+    if let Some(h) = &summary.health {
+        println!(
+            "  health: max |ΔV|/V₀ = {:.2e}, min gap = {}",
+            h.max_volume_drift,
+            h.min_gap.map_or_else(
+                || "none within the repulsion range".to_owned(),
+                |g| format!("{g:.3} Δx")
+            )
+        );
+    }
     println!(
         "  results: {} (fields: {}; summary: {})",
         summary.results.display(),

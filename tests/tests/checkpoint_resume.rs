@@ -67,6 +67,7 @@ fn assert_same_results(a: &RunSummary, b: &RunSummary) {
         "capsules/series/step",
         "clogging/step",
         "clogging/escapees",
+        "capsules/health/step",
     ] {
         assert_eq!(u64s(&fa, name), u64s(&fb, name), "{name}");
     }
@@ -79,6 +80,8 @@ fn assert_same_results(a: &RunSummary, b: &RunSummary) {
         "capsules/series/taylor_deformation",
         "capsules/series/volume_drift",
         "clogging/flow_throughs",
+        "capsules/health/max_volume_drift",
+        "capsules/health/min_gap",
     ] {
         assert_eq!(
             bits_f64(&fa, name),

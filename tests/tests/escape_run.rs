@@ -97,7 +97,36 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     assert_eq!(summary["state"], "evacuated");
     assert_eq!(summary["t_evac"], t_evac);
     assert_eq!(summary["n_escaped"], 2);
-    assert_eq!(summary["versions"]["protocol"], 3);
+    assert_eq!(
+        summary["versions"]["protocol"],
+        protocol::messages::PROTOCOL_VERSION
+    );
+    // Health: one row per status record, the run's extremes in the summary.
+    let health_steps = read_u64(&file, "capsules/health/step");
+    assert_eq!(
+        health_steps,
+        steps[1..],
+        "a health row per status record after step 0"
+    );
+    let read_f64 = |name: &str| {
+        file.dataset(name)
+            .and_then(|d| d.read_raw::<f64>())
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    let drift = read_f64("capsules/health/max_volume_drift");
+    let gap = read_f64("capsules/health/min_gap");
+    assert!(
+        drift.iter().all(|d| d.is_finite() && *d < 0.05),
+        "{drift:?}"
+    );
+    let worst = drift.iter().copied().fold(0.0, f64::max);
+    let h = s.health.expect("capsule health");
+    assert_eq!(h.max_volume_drift, worst);
+    assert_eq!(summary["max_volume_drift"], worst);
+    // D/d = 2: nothing comes within δ₀ of a wall or another capsule (+∞), never through one.
+    let closest = gap.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(closest > 0.0, "closest gap {closest}");
+    assert_eq!(h.min_gap, closest.is_finite().then_some(closest));
     let parts = summary["versions"]["participants"].as_array().unwrap();
     assert!(parts[0].as_str().unwrap().starts_with("fluid-proc "));
     assert!(parts[1].as_str().unwrap().starts_with("membrane-proc "));

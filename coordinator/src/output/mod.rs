@@ -3,6 +3,7 @@
 
 mod capsules;
 mod clogging;
+mod health;
 mod results_file;
 mod xdmf;
 
@@ -10,5 +11,6 @@ pub use capsules::{
     CAPSULES_XMF_NAME, CapsuleLayout, CapsuleOutput, CapsuleSeries, read_capsule_series,
 };
 pub use clogging::{ClogLayout, ClogOutput};
+pub use health::HealthOutput;
 pub use results_file::{OutputError, ResultsFile, StatusRecord, read_timeseries};
 pub use xdmf::write_xdmf;

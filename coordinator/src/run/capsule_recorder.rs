@@ -14,7 +14,7 @@ use protocol::scene::Scene;
 use super::RunError;
 use super::bookkeeping::RecorderTotals;
 use super::membrane_link::{Roster, Topology};
-use crate::output::{CapsuleLayout, CapsuleOutput, ResultsFile};
+use crate::output::{CapsuleLayout, CapsuleOutput, HealthOutput, ResultsFile};
 
 /// Flow direction (z).
 const FLOW_AXIS: usize = 2;
@@ -25,6 +25,7 @@ const GRADIENT_AXIS: usize = 1;
 pub struct CapsuleRecorder {
     topology: Topology,
     output: CapsuleOutput,
+    health: HealthOutput,
     observables: Vec<CapsuleObservables>,
     /// Original indices of the capsules present, in array order (the membrane's roster).
     present: Vec<u32>,
@@ -68,7 +69,9 @@ impl CapsuleRecorder {
                 reference_area: topology.reference_area,
             })?,
         };
+        let health = results.health_output(resume_step)?;
         Ok(CapsuleRecorder {
+            health,
             observables: vec![CapsuleObservables::absent(); topology.capsules],
             present: (0..topology.capsules as u32).collect(),
             topology,
@@ -176,11 +179,13 @@ impl CapsuleRecorder {
         self.min_gap = t.min_gap.unwrap_or(f64::INFINITY);
     }
 
-    /// Adds the figures of a membrane status.
-    pub fn note_status(&mut self, s: &MembraneStatus) {
+    /// Adds the figures of a membrane status and records its health row.
+    pub fn note_status(&mut self, s: &MembraneStatus) -> Result<(), RunError> {
         self.compute_seconds += s.compute_seconds;
         self.wait_seconds += s.wait_seconds;
         self.max_volume_drift = self.max_volume_drift.max(s.max_volume_drift);
         self.min_gap = self.min_gap.min(s.min_gap);
+        self.health.append(s)?;
+        Ok(())
     }
 }

@@ -183,6 +183,18 @@ pub struct RunSummary {
     pub interrupted: bool,
     /// Step of the last checkpoint written, if any.
     pub checkpoint_step: Option<u64>,
+    /// Membrane health over the whole run (scenes with capsules).
+    pub health: Option<CapsuleHealth>,
+}
+
+/// Membrane health over a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CapsuleHealth {
+    /// Largest |V − V₀|/V₀ of any capsule at any step.
+    pub max_volume_drift: f64,
+    /// Smallest node–node or node–wall gap within the repulsion range δ₀ (Δx); `None` if no
+    /// node ever came within δ₀.
+    pub min_gap: Option<f64>,
 }
 
 /// Escapees and the clog state at the end of a run.
@@ -902,7 +914,7 @@ fn drive<S: iceoryx2::service::Service>(
             }
             let npc = c.topology().nodes_per_capsule;
             l.take_capsules(step, n0, npc, |x, u| c.record(step, x, u, want_mesh))?;
-            c.note_status(&ms);
+            c.note_status(&ms)?;
             health = format!(
                 "  ΔV/V₀ ≤ {:.1e}  gap ≥ {:.2}",
                 ms.max_volume_drift, ms.min_gap
@@ -1090,6 +1102,10 @@ fn drive<S: iceoryx2::service::Service>(
         participants,
         interrupted,
         checkpoint_step,
+        health: capsules.as_ref().map(|c| CapsuleHealth {
+            max_volume_drift: c.max_volume_drift,
+            min_gap: c.min_gap.is_finite().then_some(c.min_gap),
+        }),
     })
 }
 

@@ -53,6 +53,10 @@ struct Summary<'a> {
     blockages: Option<Vec<Blockage>>,
     /// τ: flow-through times of the opening over the run.
     flow_throughs: Option<f64>,
+    /// Largest |V − V₀|/V₀ of any capsule over the run.
+    max_volume_drift: Option<f64>,
+    /// Smallest gap within the repulsion range over the run (Δx; absent: never within δ₀).
+    min_gap: Option<f64>,
     width_ratio: Option<f64>,
     capillary_number: Option<f64>,
     shear_modulus: Option<f64>,
@@ -118,6 +122,8 @@ pub fn write_summary(
                 .collect()
         }),
         flow_throughs: clog.map(|c| c.flow_throughs),
+        max_volume_drift: ok.and_then(|s| s.health.map(|h| h.max_volume_drift)),
+        min_gap: ok.and_then(|s| s.health.and_then(|h| h.min_gap)),
         width_ratio,
         capillary_number: derived.capillary_number,
         shear_modulus: derived.shear_modulus,
