@@ -167,6 +167,32 @@ enum ReportCmd {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// The paper's scene (38 capsules) on stiff and extreme settings — Ca = 0.001, Ca = 0.1 at
+    /// D/d = 1.25, D/d = 1.0, capsules packed at the minimum gap — with the health figures
+    /// (volume drift, minimum gap, NaN check) or the diagnosis; writes stability.{txt,csv}.
+    Stability {
+        /// Directory for the report files.
+        #[arg(long, default_value = "reports")]
+        out: PathBuf,
+        /// Steps per case.
+        #[arg(long, default_value_t = 30_000)]
+        steps: u64,
+        /// Body force in units of the paper's 2.22e-6 (10: the squeeze within 3·10⁴ steps).
+        #[arg(long, default_value_t = 10.0)]
+        force_factor: f64,
+        /// Steps between status (and health) records.
+        #[arg(long, default_value_t = 500)]
+        status_interval: u64,
+        /// Only these cases (stiff, soft-narrow, opening-one-d, packed-min-gap, stiff-paper-force).
+        #[arg(long, value_delimiter = ',')]
+        cases: Vec<String>,
+        /// Directory for each case's run output (kept).
+        #[arg(long, default_value = "out/stability")]
+        runs: PathBuf,
+        /// Threads per participant (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// One neo-Hookean capsule in simple shear: steady Taylor deformation D against the
     /// references of SPEC.md §5 for each Ca_E and resolution (capsule radius, mesh level), with
     /// the wall time of each run; writes capsule-shear.{csv,txt,png}.
@@ -365,6 +391,67 @@ fn dispatch(cli: Cli) -> Result<()> {
             refinements,
             if threads == 0 { all_threads() } else { threads },
         ),
+        Cmd::Report {
+            which:
+                ReportCmd::Stability {
+                    out,
+                    steps,
+                    force_factor,
+                    status_interval,
+                    cases,
+                    runs,
+                    threads,
+                },
+        } => {
+            use coordinator::report::stability::{
+                STABILITY_HEADER, StabilityOptions, default_cases, format_stability_row,
+                stability_csv, stability_report,
+            };
+            let all = default_cases();
+            let chosen: Vec<_> = if cases.is_empty() {
+                all
+            } else {
+                for c in &cases {
+                    if !all.iter().any(|a| a.name == c) {
+                        anyhow::bail!(
+                            "--cases: unknown case `{c}` (known: {})",
+                            all.iter().map(|a| a.name).collect::<Vec<_>>().join(", ")
+                        );
+                    }
+                }
+                all.into_iter()
+                    .filter(|a| cases.iter().any(|c| c == a.name))
+                    .collect()
+            };
+            let opts = StabilityOptions {
+                steps: steps.max(1),
+                force_factor,
+                status_interval,
+                threads,
+                runs_dir: runs,
+            };
+            println!("{STABILITY_HEADER}");
+            let rows =
+                stability_report(&chosen, &opts, |r| println!("{}", format_stability_row(r)))
+                    .map_err(anyhow::Error::msg)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut txt = format!(
+                "clogsim report stability --steps {} --force-factor {} --status-interval {}\npaper scene 300×50×15, 38 capsules (r = 4, 642 nodes), seed 1; f/f₀ = body force over the paper's 2.22e-6\n{STABILITY_HEADER}\n",
+                opts.steps, opts.force_factor, opts.status_interval
+            );
+            for r in &rows {
+                txt += &format_stability_row(r);
+                txt.push('\n');
+            }
+            let txt_path = out.join("stability.txt");
+            std::fs::write(&txt_path, txt)
+                .with_context(|| format!("writing {}", txt_path.display()))?;
+            let csv_path = out.join("stability.csv");
+            std::fs::write(&csv_path, stability_csv(&rows))
+                .with_context(|| format!("writing {}", csv_path.display()))?;
+            println!("wrote {} and {}", txt_path.display(), csv_path.display());
+            Ok(())
+        }
         Cmd::Report {
             which:
                 ReportCmd::Shear {

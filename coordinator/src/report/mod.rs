@@ -3,6 +3,7 @@
 //! - [`duct`]: fully developed flow in the empty rectangular channel against the analytic series
 //!   (SPEC.md §5), BGK and TRT over grid refinements, with the observed order of convergence.
 //! - [`shear`]: one capsule in simple shear, steady Taylor deformation against the references.
+//! - [`stability`]: the paper's scene on stiff and extreme settings: health or diagnosis.
 //! - [`plot`]: PNG figures of those results, text rendered with an embedded DejaVu Sans font.
 //!
 //! All quantities are in lattice units (Δx = Δt = 1, ρ₀ = 1) unless a name says otherwise
@@ -14,6 +15,7 @@ pub mod duct;
 pub mod plot;
 pub mod shear;
 pub mod shear_plot;
+pub mod stability;
 
 pub use duct::{
     DuctCase, DuctOptions, DuctResult, PAPER_FORCE, PAPER_HEIGHT, PAPER_TAU, PAPER_WIDTH,

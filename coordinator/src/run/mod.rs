@@ -428,7 +428,11 @@ fn launch_process(
                 peer: builtin.into(),
                 detail,
             })?;
-            (builtin.to_owned(), exe, Vec::new())
+            // Named after the file started ($CLOGSIM_*_PROC may point at another program).
+            let name = exe
+                .file_name()
+                .map_or_else(|| builtin.to_owned(), |n| n.to_string_lossy().into_owned());
+            (name, exe, Vec::new())
         }
     };
     full_args.extend_from_slice(args);

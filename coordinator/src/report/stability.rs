@@ -1,0 +1,308 @@
+//! `clogsim report stability`: the paper's scene (300×50×15, 38 capsules, seed 1) on stiff and
+//! extreme settings — the stiffest capsules (Ca = 0.001, κ_s = 0.222), the softest through the
+//! narrowest opening (Ca = 0.1 at D/d = 1.25), an opening as wide as a capsule (D/d = 1.0), and
+//! capsules packed at the minimum gap from the start. Each case either stays stable — bounded
+//! volume drift, no overlap (the minimum gap seen is reported) — or stops with the membrane's
+//! diagnosis (capsule, quantity, step); in both cases the results file must hold no NaN for a
+//! capsule that is present.
+//!
+//! The body force is a parameter (`force_factor` × the paper's 2.22·10⁻⁶): at the paper's force
+//! the first capsule needs ≈ 10⁵ steps to reach the opening, so the default 10× (Re ≈ 1) brings
+//! the squeeze into a run of a few 10⁴ steps — a harsher test, not the paper's flow.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use hdf5::File;
+use protocol::scene::{Scene, paper_scene};
+use serde::Serialize;
+
+use crate::output::read_capsule_series;
+use crate::run::{RunOptions, run_scene};
+
+/// One case of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct StabilityCase {
+    /// Short name.
+    pub name: &'static str,
+    /// D/d.
+    pub width_ratio: f64,
+    /// Ca.
+    pub capillary_number: f64,
+    /// Placement: smallest surface gap between capsules and to the walls at the start (Δx).
+    pub start_gap: f64,
+    /// Placement region along z.
+    pub region_z: [f64; 2],
+    /// Body force in units of the paper's; `None`: the report's `force_factor`.
+    pub force_factor: Option<f64>,
+}
+
+/// The cases the issue asks for, and the stiffest again at the paper's own force.
+pub fn default_cases() -> Vec<StabilityCase> {
+    vec![
+        StabilityCase {
+            name: "stiff",
+            width_ratio: 1.25,
+            capillary_number: 0.001,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+        },
+        StabilityCase {
+            name: "soft-narrow",
+            width_ratio: 1.25,
+            capillary_number: 0.1,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+        },
+        StabilityCase {
+            name: "opening-one-d",
+            width_ratio: 1.0,
+            capillary_number: 0.01,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+        },
+        StabilityCase {
+            name: "packed-min-gap",
+            width_ratio: 2.25,
+            capillary_number: 0.01,
+            start_gap: 0.1,
+            region_z: [0.0, 60.0],
+            force_factor: None,
+        },
+        StabilityCase {
+            name: "stiff-paper-force",
+            width_ratio: 1.25,
+            capillary_number: 0.001,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: Some(1.0),
+        },
+    ]
+}
+
+/// What one case showed.
+#[derive(Debug, Clone, Serialize)]
+pub struct StabilityRow {
+    /// The case.
+    pub case: StabilityCase,
+    /// κ_s derived from Ca.
+    pub shear_modulus: f64,
+    /// Body force used.
+    pub body_force: f64,
+    /// Steps run.
+    pub steps: u64,
+    /// `stable` or `stopped: <diagnosis>`.
+    pub outcome: String,
+    /// Largest |ΔV|/V₀ over the run (from /capsules/health).
+    pub max_volume_drift: f64,
+    /// Largest |ΔA|/A₀.
+    pub max_area_drift: f64,
+    /// Smallest gap within the repulsion range (Δx; +∞: none).
+    pub min_gap: f64,
+    /// Smallest gap at the first status record (Δx).
+    pub first_gap: f64,
+    /// N(t) at the end.
+    pub escapees: u64,
+    /// No NaN in any series row of a capsule present.
+    pub nan_free: bool,
+    /// Wall time (s).
+    pub wall_seconds: f64,
+}
+
+/// Options of the report.
+#[derive(Debug, Clone)]
+pub struct StabilityOptions {
+    /// Steps per case.
+    pub steps: u64,
+    /// Body force in units of the paper's.
+    pub force_factor: f64,
+    /// Steps between status records.
+    pub status_interval: u64,
+    /// Threads per participant.
+    pub threads: usize,
+    /// Where each case's output goes (kept).
+    pub runs_dir: PathBuf,
+}
+
+/// The scene of one case.
+pub fn case_scene(c: &StabilityCase, o: &StabilityOptions) -> Result<Scene, String> {
+    let mut s = paper_scene(38, c.width_ratio, c.capillary_number, 1, o.steps)
+        .map_err(|e| format!("case {}: {e}", c.name))?;
+    s.name = format!("stability-{}", c.name);
+    s.fluid.body_force[2] *= c.force_factor.unwrap_or(o.force_factor);
+    s.run.status_interval = o.status_interval.max(1);
+    s.run.final_fields = false;
+    s.run.mesh_interval = o.steps;
+    // The point is to see the squeeze, whatever the clog watch decides.
+    s.run.clog.stop_when_decided = false;
+    if let Some(caps) = s.capsules.as_mut() {
+        caps.placement.min_gap = c.start_gap;
+        caps.placement.region_z = Some(c.region_z);
+    }
+    protocol::scene::validate(&s)
+        .map_err(|e| format!("case {}: {} = {}: {}", c.name, e.field, e.value, e.allowed))?;
+    Ok(s)
+}
+
+fn read_f64(file: &File, name: &str) -> Vec<f64> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<f64>())
+        .unwrap_or_default()
+}
+
+/// Health figures and the NaN check from a case's results file.
+fn inspect(results: &Path) -> (f64, f64, f64, f64, u64, bool) {
+    let Ok(file) = File::open(results) else {
+        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN, 0, false);
+    };
+    let max = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
+    let drift = max(read_f64(&file, "capsules/health/max_volume_drift"));
+    let area = max(read_f64(&file, "capsules/health/max_area_drift"));
+    let gaps = read_f64(&file, "capsules/health/min_gap");
+    let min_gap = gaps.iter().copied().fold(f64::INFINITY, f64::min);
+    let first_gap = gaps.first().copied().unwrap_or(f64::NAN);
+    let escapees = file
+        .dataset("clogging/escapees")
+        .and_then(|d| d.read_raw::<u64>())
+        .ok()
+        .and_then(|v| v.last().copied())
+        .unwrap_or(0);
+    let present = file
+        .dataset("clogging/present")
+        .and_then(|d| d.read_raw::<u64>())
+        .unwrap_or_default();
+    // A present capsule has a finite row everywhere; exactly `present` rows are finite.
+    let nan_free = read_capsule_series(results).is_ok_and(|s| {
+        s.centroid.iter().enumerate().all(|(r, row)| {
+            let finite = (0..s.count)
+                .filter(|&k| {
+                    row[k].iter().all(|v| v.is_finite())
+                        && s.velocity[r][k].iter().all(|v| v.is_finite())
+                        && s.volume_drift[r][k].is_finite()
+                        && s.taylor_deformation[r][k].is_finite()
+                })
+                .count() as u64;
+            present.get(r).is_none_or(|&p| finite == p)
+        })
+    });
+    (drift, area, min_gap, first_gap, escapees, nan_free)
+}
+
+/// Runs every case; a case that fails is a row with its diagnosis, not an error.
+pub fn stability_report(
+    cases: &[StabilityCase],
+    o: &StabilityOptions,
+    mut on_row: impl FnMut(&StabilityRow),
+) -> Result<Vec<StabilityRow>, String> {
+    let mut rows = Vec::new();
+    for c in cases {
+        let scene = case_scene(c, o)?;
+        let out_dir = o.runs_dir.join(c.name);
+        let _ = std::fs::remove_dir_all(&out_dir);
+        let opts = RunOptions {
+            out_dir: out_dir.clone(),
+            threads: o.threads,
+            quiet: true,
+            run_on: true,
+            ..RunOptions::default()
+        };
+        let t = Instant::now();
+        let outcome = run_scene(&scene, &opts);
+        let wall = t.elapsed().as_secs_f64();
+        let (steps, text) = match &outcome {
+            Ok(s) => (s.steps, "stable".to_owned()),
+            Err(e) => {
+                let step = read_u64_last(&out_dir.join("results.h5"), "timeseries/step");
+                (step, format!("stopped: {e}"))
+            }
+        };
+        let (drift, area, min_gap, first_gap, escapees, nan_free) =
+            inspect(&out_dir.join("results.h5"));
+        let row = StabilityRow {
+            case: c.clone(),
+            shear_modulus: protocol::scene::Derived::of(&scene)
+                .shear_modulus
+                .unwrap_or(f64::NAN),
+            body_force: scene.fluid.body_force[2],
+            steps,
+            outcome: text,
+            max_volume_drift: drift,
+            max_area_drift: area,
+            min_gap,
+            first_gap,
+            escapees,
+            nan_free,
+            wall_seconds: wall,
+        };
+        on_row(&row);
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+fn read_u64_last(results: &Path, name: &str) -> u64 {
+    File::open(results)
+        .and_then(|f| f.dataset(name))
+        .and_then(|d| d.read_raw::<u64>())
+        .ok()
+        .and_then(|v| v.last().copied())
+        .unwrap_or(0)
+}
+
+/// Header of the text table.
+pub const STABILITY_HEADER: &str = "case               f/f₀  D/d    Ca      κ_s      start gap  steps   max|ΔV|/V₀  max|ΔA|/A₀  min gap  gap@1st  N(t)  NaN-free  wall s  outcome";
+
+/// One row of the text table.
+pub fn format_stability_row(r: &StabilityRow) -> String {
+    format!(
+        "{:17}  {:4.0}  {:4.2}  {:6.3}  {:7.4}  {:9.2}  {:6}  {:10.2e}  {:10.2e}  {:7.3}  {:7.3}  {:4}  {:8}  {:6.0}  {}",
+        r.case.name,
+        r.body_force / 2.22e-6,
+        r.case.width_ratio,
+        r.case.capillary_number,
+        r.shear_modulus,
+        r.case.start_gap,
+        r.steps,
+        r.max_volume_drift,
+        r.max_area_drift,
+        r.min_gap,
+        r.first_gap,
+        r.escapees,
+        if r.nan_free { "yes" } else { "NO" },
+        r.wall_seconds,
+        r.outcome
+    )
+}
+
+/// The rows as CSV.
+pub fn stability_csv(rows: &[StabilityRow]) -> String {
+    let mut s = String::from(
+        "case,width_ratio,capillary_number,shear_modulus,body_force,start_gap,region_z0,region_z1,steps,max_volume_drift,max_area_drift,min_gap,first_gap,escapees,nan_free,wall_seconds,outcome\n",
+    );
+    for r in rows {
+        s += &format!(
+            "{},{},{},{},{:e},{},{},{},{},{:e},{:e},{},{},{},{},{:.1},\"{}\"\n",
+            r.case.name,
+            r.case.width_ratio,
+            r.case.capillary_number,
+            r.shear_modulus,
+            r.body_force,
+            r.case.start_gap,
+            r.case.region_z[0],
+            r.case.region_z[1],
+            r.steps,
+            r.max_volume_drift,
+            r.max_area_drift,
+            r.min_gap,
+            r.first_gap,
+            r.escapees,
+            r.nan_free,
+            r.wall_seconds,
+            r.outcome.replace('"', "'")
+        );
+    }
+    s
+}
