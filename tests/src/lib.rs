@@ -80,3 +80,47 @@ pub fn executable(name: &str) -> PathBuf {
     );
     p
 }
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the tests crate sits in the workspace")
+        .to_path_buf()
+}
+
+/// `<workspace>/.venv/bin/python3`, else `python3` on PATH; `None` when there is none.
+pub fn find_python() -> Option<PathBuf> {
+    let venv = workspace().join(".venv/bin/python3");
+    if venv.is_file() {
+        return Some(venv);
+    }
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join("python3"))
+        .find(|p| p.is_file())
+}
+
+/// The python3 to use for `what`, after checking that it imports `modules` (e.g.
+/// `"iceoryx2, numpy"`); `None` (skip, with a message) only when there is no python3 at all.
+/// Panics, saying what to run, when python3 exists but lacks the modules.
+pub fn python_with(modules: &str, what: &str) -> Option<PathBuf> {
+    let Some(python) = find_python() else {
+        println!(
+            "skipping {what}: python3 not found (neither .venv/bin/python3 nor python3 on PATH)"
+        );
+        return None;
+    };
+    let check = std::process::Command::new(&python)
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
+    assert!(
+        check.status.success(),
+        "{} cannot import {modules}, which {what} needs: run `scripts/python-env.sh` (or `make test`) \
+         to create .venv with them (examples/python/requirements.txt)\n{}",
+        python.display(),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    Some(python)
+}

@@ -104,8 +104,11 @@ fn an_observer_joining_mid_run_sees_what_the_results_file_records() {
         let step = h.header.step;
         assert_eq!(step % 50, 0, "samples at status records");
         assert_eq!(rows.len(), 2 * CAPSULE_COLUMNS);
-        assert!(h.flow_rate > 0.0 && h.mass > 0.0);
-        assert!(h.max_volume_drift.is_finite() && h.max_volume_drift < 0.05);
+        if step > 0 {
+            // (The sample of step 0 has the initial shapes but no fluid status yet: NaN.)
+            assert!(h.flow_rate > 0.0 && h.mass > 0.0);
+            assert!(h.max_volume_drift.is_finite() && h.max_volume_drift < 0.05);
+        }
         // Bit for bit what results.h5 holds for that step.
         let row = series
             .step

@@ -8,50 +8,15 @@
 //! `make test` runs it). Without any python3 the tests say so and pass; with a python3 that lacks
 //! the packages they fail, telling what to run.
 
-use clogsim_tests::executable;
+use clogsim_tests::{executable, python_with, workspace};
 use coordinator::output::read_capsule_series;
 use hdf5::File;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("the tests crate sits in the workspace")
-        .to_path_buf()
-}
-
-/// `<workspace>/.venv/bin/python3`, else `python3` on PATH; `None` when there is none.
-fn find_python() -> Option<PathBuf> {
-    let venv = workspace().join(".venv/bin/python3");
-    if venv.is_file() {
-        return Some(venv);
-    }
-    let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path)
-        .map(|d| d.join("python3"))
-        .find(|p| p.is_file())
-}
-
 /// The python3 to use, after checking that it has the participant's packages; `None`: skip.
 fn python_with_packages() -> Option<PathBuf> {
-    let Some(python) = find_python() else {
-        println!("skipping: python3 not found (neither .venv/bin/python3 nor python3 on PATH)");
-        return None;
-    };
-    let check = Command::new(&python)
-        .args(["-c", "import iceoryx2, numpy"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", python.display()));
-    assert!(
-        check.status.success(),
-        "{} cannot import iceoryx2 and numpy, which the Python membrane participant needs: run \
-         `scripts/python-env.sh` (or `make test`) to create .venv with them \
-         (examples/python/requirements.txt)\n{}",
-        python.display(),
-        String::from_utf8_lossy(&check.stderr)
-    );
-    Some(python)
+    python_with("iceoryx2, numpy", "the Python membrane participant")
 }
 
 /// Runs `clogsim ARGS` with the Python participant as the membrane; the script's

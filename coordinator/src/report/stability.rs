@@ -8,7 +8,10 @@
 //!
 //! The body force is a parameter (`force_factor` × the paper's 2.22·10⁻⁶): at the paper's force
 //! the first capsule needs ≈ 10⁵ steps to reach the opening, so the default 10× (Re ≈ 1) brings
-//! the squeeze into a run of a few 10⁴ steps — a harsher test, not the paper's flow.
+//! the squeeze into a run of a few 10⁴ steps — a harsher test, not the paper's flow. The
+//! membrane keeps the paper's κ_s for the Ca named (so the viscous load is f/f₀ times the
+//! paper's: the capsule deforms as at Ca·f/f₀), and one case repeats the stiffest capsule at
+//! the paper's force.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,6 +23,9 @@ use serde::Serialize;
 use crate::output::read_capsule_series;
 use crate::run::{RunOptions, run_scene};
 
+/// κ_s·Ca of the paper's scene: ρνrγ̇ with ν = 1/6, r = 4, γ̇ = 3.33·10⁻⁴ (SPEC.md §1).
+pub const PAPER_CA_TO_SHEAR_MODULUS: f64 = 2.22e-4;
+
 /// One case of the table.
 #[derive(Debug, Clone, Serialize)]
 pub struct StabilityCase {
@@ -27,7 +33,8 @@ pub struct StabilityCase {
     pub name: &'static str,
     /// D/d.
     pub width_ratio: f64,
-    /// Ca.
+    /// Ca as the paper labels the capsule (at its force); the membrane gets the paper's
+    /// κ_s = 2.22·10⁻⁴/Ca, so at f/f₀ times the force the capsule deforms like Ca·f/f₀.
     pub capillary_number: f64,
     /// Placement: smallest surface gap between capsules and to the walls at the start (Δx).
     pub start_gap: f64,
@@ -139,6 +146,10 @@ pub fn case_scene(c: &StabilityCase, o: &StabilityOptions) -> Result<Scene, Stri
     // The point is to see the squeeze, whatever the clog watch decides.
     s.run.clog.stop_when_decided = false;
     if let Some(caps) = s.capsules.as_mut() {
+        // The paper's membrane for this Ca: κ_s = ρνrγ̇₀/Ca at the paper's force, whatever the
+        // force of the case (Ca derived from a stronger force would stiffen the membrane too).
+        caps.shear_modulus = Some(PAPER_CA_TO_SHEAR_MODULUS / c.capillary_number);
+        caps.capillary_number = None;
         caps.placement.min_gap = c.start_gap;
         caps.placement.region_z = Some(c.region_z);
     }

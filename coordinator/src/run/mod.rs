@@ -618,7 +618,7 @@ fn supervise<S: iceoryx2::service::Service>(
     if scene.capsules.is_some() {
         observables.header.clog = ClogCode::Undecided as u32;
     }
-    observables.publish(resume.map_or(0, |b| b.step), RunPhase::Starting, None)?;
+    observables.publish(resume.map_or(0, |b| b.step), RunPhase::Starting)?;
     let fluid_peer = launch(Role::Fluid)?;
     tracing::info!(
         run_id = format!("{run_id:016x}"),
@@ -667,13 +667,13 @@ fn supervise<S: iceoryx2::service::Service>(
             } else {
                 RunPhase::Finished
             };
-            observables.publish(summary.steps, phase, None)?;
+            observables.publish(summary.steps, phase)?;
             node.try_cleanup_dead_nodes();
             Ok(summary)
         }
         Err(e) => {
             let step = observables.header.header.step;
-            if let Err(o) = observables.publish(step, RunPhase::Failed, None) {
+            if let Err(o) = observables.publish(step, RunPhase::Failed) {
                 tracing::warn!("could not publish the failure to observers: {o}");
             }
             shut_down(&mut fluid, &mut membrane);
@@ -797,6 +797,7 @@ fn drive<S: iceoryx2::service::Service>(
     let mut last: StatusRecord;
     let reason;
     let mut decided: Option<String> = None;
+    let mut overlap_reported = false;
     if let Some(b) = resume {
         // Both participants load their checkpoint of step b.step.
         fluid.send(Action::Restore, b.step, 0)?;
@@ -843,6 +844,11 @@ fn drive<S: iceoryx2::service::Service>(
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
             let rec = w.observe(0, 0.0, &c.centroids());
             o.append(&rec, w.escape_steps(), w.blockages())?;
+        }
+        // The initial shapes, for observers.
+        obs.set_rows(c.observables());
+        if obs.due(0) {
+            obs.publish(0, RunPhase::Running)?;
         }
     }
     loop {
@@ -919,6 +925,22 @@ fn drive<S: iceoryx2::service::Service>(
             let npc = c.topology().nodes_per_capsule;
             l.take_capsules(step, n0, npc, |x, u| c.record(step, x, u, want_mesh))?;
             c.note_status(&ms)?;
+            if ms.min_gap < 0.0 && !overlap_reported {
+                // Nodes of two capsules, or a node and a wall, crossed: the repulsion is too
+                // weak for the load. Said once; the health series keeps every value.
+                tracing::warn!(
+                    step,
+                    min_gap = ms.min_gap,
+                    "overlap: a membrane node crossed another capsule's membrane or a wall (gap {:.3} Δx < 0) in the steps up to {step}; raise capsules.repulsion_strength (ε̄ = {:e}) — /capsules/health/min_gap has the series",
+                    ms.min_gap,
+                    scene
+                        .capsules
+                        .as_ref()
+                        .map_or(f64::NAN, |c| c.repulsion_strength)
+                );
+                results.set_attribute("first_overlap_step", &step.to_string())?;
+                overlap_reported = true;
+            }
             health = format!(
                 "  ΔV/V₀ ≤ {:.1e}  gap ≥ {:.2}",
                 ms.max_volume_drift, ms.min_gap
@@ -953,17 +975,20 @@ fn drive<S: iceoryx2::service::Service>(
         };
         results.append_status(&record)?;
         last = record;
-        if obs.due(step) {
+        // Every record updates the observables (so that the final sample describes the last
+        // step); a sample goes out at the observables interval.
+        {
             let h = &mut obs.header;
+            h.header.step = step;
             h.flow_rate = s.flow_rate;
             h.mass = s.mass;
             h.max_speed = s.max_speed;
             h.wall_seconds = record.wall_seconds;
             if let Some(ms) = membrane.as_ref().and_then(|m| m.got) {
                 h.present = ms.capsules;
-                h.max_volume_drift = ms.max_volume_drift;
-                h.min_gap = ms.min_gap;
+                obs.note_health(ms.max_volume_drift, ms.min_gap);
             }
+            let h = &mut obs.header;
             if let Some(w) = watch.as_ref() {
                 h.clog = match w.state() {
                     crate::clog::ClogState::Undecided => ClogCode::Undecided,
@@ -975,11 +1000,12 @@ fn drive<S: iceoryx2::service::Service>(
                 h.since_progress = w.since_progress();
                 h.blocked = u32::from(w.blockages().last().is_some_and(|b| b.end_step.is_none()));
             }
-            obs.publish(
-                step,
-                RunPhase::Running,
-                capsules.as_ref().map(|c| c.observables()),
-            )?;
+            if let Some(c) = capsules.as_ref() {
+                obs.set_rows(c.observables());
+            }
+            if obs.due(step) {
+                obs.publish(step, RunPhase::Running)?;
+            }
         }
         progress.update(step, || {
             format!(

@@ -28,6 +28,9 @@ pub struct ObservablesPort<S: iceoryx2::service::Service> {
     rows: Vec<f64>,
     every: u64,
     last: Option<(Instant, u64)>,
+    /// The health extremes in the header belong to a sample already sent: the next
+    /// [`Self::note_health`] starts them afresh.
+    health_sent: bool,
 }
 
 fn service_error(action: &'static str) -> impl Fn(String) -> RunError {
@@ -68,6 +71,7 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
             rows: vec![f64::NAN; len],
             every,
             last: None,
+            health_sent: false,
         })
     }
 
@@ -82,14 +86,30 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
         let _ = self.publisher.update_connections();
     }
 
-    /// Publishes a sample of `step` in `phase`, with the per-capsule rows of `capsules`
-    /// (original index order; absent capsules are NaN), or the previous rows if `None`.
-    pub fn publish(
-        &mut self,
-        step: u64,
-        phase: RunPhase,
-        capsules: Option<&[CapsuleObservables]>,
-    ) -> Result<(), RunError> {
+    /// Takes the per-capsule rows of the latest record (original index order; absent capsules
+    /// are NaN), sent with the next sample.
+    pub fn set_rows(&mut self, capsules: &[CapsuleObservables]) {
+        for (row, o) in self.rows.chunks_mut(CAPSULE_COLUMNS).zip(capsules) {
+            row.copy_from_slice(&capsule_row(o));
+        }
+    }
+
+    /// Adds a record's health figures: the next sample carries the largest volume drift and the
+    /// smallest gap since the previous one.
+    pub fn note_health(&mut self, max_volume_drift: f64, min_gap: f64) {
+        let h = &mut self.header;
+        if self.health_sent || h.max_volume_drift.is_nan() {
+            h.max_volume_drift = max_volume_drift;
+            h.min_gap = min_gap;
+            self.health_sent = false;
+        } else {
+            h.max_volume_drift = h.max_volume_drift.max(max_volume_drift);
+            h.min_gap = h.min_gap.min(min_gap);
+        }
+    }
+
+    /// Publishes a sample of `step` in `phase` with the header and rows set so far.
+    pub fn publish(&mut self, step: u64, phase: RunPhase) -> Result<(), RunError> {
         let now = Instant::now();
         if let Some((t, s)) = self.last
             && step > s
@@ -105,11 +125,6 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
         self.header.header.step = step;
         self.header.time = step as f64;
         self.header.phase = phase as u32;
-        if let Some(obs) = capsules {
-            for (row, o) in self.rows.chunks_mut(CAPSULE_COLUMNS).zip(obs) {
-                row.copy_from_slice(&capsule_row(o));
-            }
-        }
         let sample = self
             .publisher
             .loan_slice_uninit(self.rows.len())
@@ -120,6 +135,7 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
         sample
             .send()
             .map_err(|e| service_error("send")(format!("{e:?}")))?;
+        self.health_sent = true;
         Ok(())
     }
 }
