@@ -183,7 +183,8 @@ enum ReportCmd {
         /// Steps between status (and health) records.
         #[arg(long, default_value_t = 500)]
         status_interval: u64,
-        /// Only these cases (stiff, soft-narrow, opening-one-d, packed-min-gap, stiff-paper-force).
+        /// Only these cases (stiff, soft-narrow, opening-one-d, packed-min-gap, stiff-paper-force,
+        /// stiff-repulsion-1e-3).
         #[arg(long, value_delimiter = ',')]
         cases: Vec<String>,
         /// Directory for each case's run output (kept).

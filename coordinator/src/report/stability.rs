@@ -42,9 +42,12 @@ pub struct StabilityCase {
     pub region_z: [f64; 2],
     /// Body force in units of the paper's; `None`: the report's `force_factor`.
     pub force_factor: Option<f64>,
+    /// Repulsion strength ε̄; `None`: the scene default.
+    pub repulsion_strength: Option<f64>,
 }
 
-/// The cases the issue asks for, and the stiffest again at the paper's own force.
+/// The cases the issue asks for, the stiffest again at the paper's own force, and with a
+/// 10× stronger repulsion.
 pub fn default_cases() -> Vec<StabilityCase> {
     vec![
         StabilityCase {
@@ -54,6 +57,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
+            repulsion_strength: None,
         },
         StabilityCase {
             name: "soft-narrow",
@@ -62,6 +66,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
+            repulsion_strength: None,
         },
         StabilityCase {
             name: "opening-one-d",
@@ -70,6 +75,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
+            repulsion_strength: None,
         },
         StabilityCase {
             name: "packed-min-gap",
@@ -78,6 +84,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 0.1,
             region_z: [0.0, 60.0],
             force_factor: None,
+            repulsion_strength: None,
         },
         StabilityCase {
             name: "stiff-paper-force",
@@ -86,6 +93,16 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: Some(1.0),
+            repulsion_strength: None,
+        },
+        StabilityCase {
+            name: "stiff-repulsion-1e-3",
+            width_ratio: 1.25,
+            capillary_number: 0.001,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+            repulsion_strength: Some(1e-3),
         },
     ]
 }
@@ -99,6 +116,8 @@ pub struct StabilityRow {
     pub shear_modulus: f64,
     /// Body force used.
     pub body_force: f64,
+    /// ε̄ used.
+    pub repulsion_strength: f64,
     /// Steps run.
     pub steps: u64,
     /// `stable` or `stopped: <diagnosis>`.
@@ -151,6 +170,9 @@ pub fn case_scene(c: &StabilityCase, o: &StabilityOptions) -> Result<Scene, Stri
         caps.shear_modulus = Some(PAPER_CA_TO_SHEAR_MODULUS / c.capillary_number);
         caps.capillary_number = None;
         caps.placement.min_gap = c.start_gap;
+        if let Some(e) = c.repulsion_strength {
+            caps.repulsion_strength = e;
+        }
         caps.placement.region_z = Some(c.region_z);
     }
     protocol::scene::validate(&s)
@@ -238,6 +260,10 @@ pub fn stability_report(
                 .shear_modulus
                 .unwrap_or(f64::NAN),
             body_force: scene.fluid.body_force[2],
+            repulsion_strength: scene
+                .capsules
+                .as_ref()
+                .map_or(f64::NAN, |c| c.repulsion_strength),
             steps,
             outcome: text,
             max_volume_drift: drift,
@@ -264,14 +290,15 @@ fn read_u64_last(results: &Path, name: &str) -> u64 {
 }
 
 /// Header of the text table.
-pub const STABILITY_HEADER: &str = "case               f/f₀  D/d    Ca      κ_s      start gap  steps   max|ΔV|/V₀  max|ΔA|/A₀  min gap  gap@1st  N(t)  NaN-free  wall s  outcome";
+pub const STABILITY_HEADER: &str = "case                  f/f₀  ε̄       D/d    Ca      κ_s      start gap  steps   max|ΔV|/V₀  max|ΔA|/A₀  min gap  gap@1st  N(t)  NaN-free  wall s  outcome";
 
 /// One row of the text table.
 pub fn format_stability_row(r: &StabilityRow) -> String {
     format!(
-        "{:17}  {:4.0}  {:4.2}  {:6.3}  {:7.4}  {:9.2}  {:6}  {:10.2e}  {:10.2e}  {:7.3}  {:7.3}  {:4}  {:8}  {:6.0}  {}",
+        "{:20}  {:4.0}  {:6.0e}  {:4.2}  {:6.3}  {:7.4}  {:9.2}  {:6}  {:10.2e}  {:10.2e}  {:7.3}  {:7.3}  {:4}  {:8}  {:6.0}  {}",
         r.case.name,
         r.body_force / 2.22e-6,
+        r.repulsion_strength,
         r.case.width_ratio,
         r.case.capillary_number,
         r.shear_modulus,
@@ -291,16 +318,17 @@ pub fn format_stability_row(r: &StabilityRow) -> String {
 /// The rows as CSV.
 pub fn stability_csv(rows: &[StabilityRow]) -> String {
     let mut s = String::from(
-        "case,width_ratio,capillary_number,shear_modulus,body_force,start_gap,region_z0,region_z1,steps,max_volume_drift,max_area_drift,min_gap,first_gap,escapees,nan_free,wall_seconds,outcome\n",
+        "case,width_ratio,capillary_number,shear_modulus,body_force,repulsion_strength,start_gap,region_z0,region_z1,steps,max_volume_drift,max_area_drift,min_gap,first_gap,escapees,nan_free,wall_seconds,outcome\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},{},{},{:e},{},{},{},{},{:e},{:e},{},{},{},{},{:.1},\"{}\"\n",
+            "{},{},{},{},{:e},{:e},{},{},{},{},{:e},{:e},{},{},{},{},{:.1},\"{}\"\n",
             r.case.name,
             r.case.width_ratio,
             r.case.capillary_number,
             r.shear_modulus,
             r.body_force,
+            r.repulsion_strength,
             r.case.start_gap,
             r.case.region_z[0],
             r.case.region_z[1],
@@ -316,4 +344,35 @@ pub fn stability_csv(rows: &[StabilityRow]) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cases_keep_the_papers_membrane_whatever_the_force() {
+        let o = StabilityOptions {
+            steps: 1000,
+            force_factor: 10.0,
+            status_interval: 100,
+            threads: 1,
+            runs_dir: PathBuf::from("unused"),
+        };
+        for c in default_cases() {
+            let s = case_scene(&c, &o).unwrap();
+            let caps = s.capsules.as_ref().unwrap();
+            // κ_s = 2.22e-4 / Ca: 0.222 for the paper's "rigid" Ca = 0.001.
+            let ks = caps.shear_modulus.unwrap();
+            assert!((ks * c.capillary_number - 2.22e-4).abs() < 1e-12, "{}", c.name);
+            let f = c.force_factor.unwrap_or(10.0) * 2.22e-6;
+            assert!((s.fluid.body_force[2] - f).abs() < 1e-15, "{}", c.name);
+            assert_eq!(caps.count, 38);
+            assert_eq!(caps.placement.min_gap, c.start_gap);
+            let d = protocol::scene::Derived::of(&s);
+            assert_eq!(d.opening, Some((8.0 * c.width_ratio).round() as usize));
+        }
+        let stiff = case_scene(&default_cases()[0], &o).unwrap();
+        assert!((stiff.capsules.unwrap().shear_modulus.unwrap() - 0.222).abs() < 1e-12);
+    }
 }
