@@ -331,3 +331,65 @@ fn a_membrane_started_by_hand_is_attached_and_the_run_completes() {
         "the attached membrane exits 0 after `stop`: {status}"
     );
 }
+
+#[test]
+fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
+    let name = format!("live-cli-{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene.toml");
+    let run = "steps = 4000\nstatus_interval = 50\nfinal_fields = false\nstall_timeout_s = 30.0\n[run.clog]\nstop_when_decided = false";
+    std::fs::write(&scene, two_capsule_channel(&name, run)).unwrap();
+    let mut child = std::process::Command::new(executable("clogsim"))
+        .arg("run")
+        .arg(&scene)
+        .args(["--quiet", "--threads", "1", "--out"])
+        .arg(dir.path().join("out"))
+        .env("CLOGSIM_FLUID_PROC", executable("fluid-proc"))
+        .env("CLOGSIM_MEMBRANE_PROC", executable("membrane-proc"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let clogsim = |args: &[&str]| {
+        let out = std::process::Command::new(executable("clogsim"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    };
+    let t = Instant::now();
+    let listed = loop {
+        let (ok, text) = clogsim(&["ps"]);
+        assert!(ok, "clogsim ps failed: {text}");
+        if let Some(line) = text.lines().find(|l| l.contains(&name)) {
+            break line.to_owned();
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "ps never listed {name}:\n{text}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(
+        listed.contains(&child.id().to_string()),
+        "pid in `{listed}`"
+    );
+    let (ok, once) = clogsim(&["watch", &name, "--once"]);
+    assert!(ok, "{once}");
+    assert!(once.contains(&name) && once.contains("step "), "{once}");
+    assert!(
+        once.lines().any(|l| l.starts_with("capsule")),
+        "capsule table: {once}"
+    );
+    let (ok, followed) = clogsim(&["watch", &name]);
+    assert!(ok, "{followed}");
+    let last = followed.lines().last().unwrap_or_default();
+    assert!(
+        last.contains("step 4000/4000") && last.contains("finished"),
+        "{last}"
+    );
+    assert!(child.wait().unwrap().success());
+}
