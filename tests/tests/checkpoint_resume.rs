@@ -132,7 +132,7 @@ fn ctrl_c_leaves_a_checkpoint_and_resume_finishes_the_run() {
     std::fs::write(&case, scene_text(200_000, 0)).unwrap();
     let out = dir.path().join("out");
     let clogsim = executable("clogsim");
-    let child = std::process::Command::new(&clogsim)
+    let child = coordinator::run::peer::command_without_inherited_descriptors(&clogsim)
         .args(["run", "--quiet", "--run-on", "--out"])
         .arg(&out)
         .arg(&case)
@@ -169,7 +169,7 @@ fn ctrl_c_leaves_a_checkpoint_and_resume_finishes_the_run() {
     assert_eq!(u64s(&f, "timeseries/step").last(), Some(&stopped));
     drop(f);
     // Resume to a little further and finish.
-    let status = std::process::Command::new(&clogsim)
+    let status = coordinator::run::peer::command_without_inherited_descriptors(&clogsim)
         .args(["resume", "--quiet", "--run-on", "--steps"])
         .arg((stopped + 300).to_string())
         .arg(&out)

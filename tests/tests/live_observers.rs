@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use clogsim_tests::{executable, two_capsule_channel};
 use coordinator::live::subscribe_by_scene;
 use coordinator::output::read_capsule_series;
+use coordinator::run::peer::command_without_inherited_descriptors;
 use coordinator::run::{Role, RunError, RunOptions, RunSummary, run_scene};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -304,7 +305,9 @@ fn a_membrane_started_by_hand_is_attached_and_the_run_completes() {
     );
     let node = make_node::<ipc::Service>("attach-test").unwrap();
     let (run_id, _sub, _) = observe(&node, &name);
-    let mut membrane = std::process::Command::new(executable("membrane-proc"))
+    // Not a plain Command: the HDF5 library opens files without close-on-exec, and a child
+    // inheriting another test's results.h5 would hold its lock.
+    let mut membrane = command_without_inherited_descriptors(executable("membrane-proc"))
         .args([
             "--run-id",
             &format!("{run_id:016x}"),
@@ -339,7 +342,7 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
     let scene = dir.path().join("scene.toml");
     let run = "steps = 4000\nstatus_interval = 50\nfinal_fields = false\nstall_timeout_s = 30.0\n[run.clog]\nstop_when_decided = false";
     std::fs::write(&scene, two_capsule_channel(&name, run)).unwrap();
-    let mut child = std::process::Command::new(executable("clogsim"))
+    let mut child = command_without_inherited_descriptors(executable("clogsim"))
         .arg("run")
         .arg(&scene)
         .args(["--quiet", "--threads", "1", "--out"])
@@ -351,7 +354,7 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
         .spawn()
         .unwrap();
     let clogsim = |args: &[&str]| {
-        let out = std::process::Command::new(executable("clogsim"))
+        let out = command_without_inherited_descriptors(executable("clogsim"))
             .args(args)
             .output()
             .unwrap();

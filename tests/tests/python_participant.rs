@@ -12,7 +12,7 @@ use clogsim_tests::{executable, python_with, workspace};
 use coordinator::output::read_capsule_series;
 use hdf5::File;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 /// The python3 to use, after checking that it has the participant's packages; `None`: skip.
 fn python_with_packages() -> Option<PathBuf> {
@@ -34,7 +34,8 @@ fn clogsim(python: &Path, args: &[&str]) -> Output {
         "{} is missing: build the workspace's binaries first (`cargo build --workspace --bins`)",
         Path::new(&exe).display()
     );
-    let mut command = Command::new(&exe);
+    // HDF5 opens files without close-on-exec: keep other tests' files out of the child.
+    let mut command = coordinator::run::peer::command_without_inherited_descriptors(&exe);
     command
         .args(args)
         .current_dir(&ws)

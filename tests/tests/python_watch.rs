@@ -13,7 +13,7 @@ fn a_python_observer_sees_what_results_h5_records() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let out = std::process::Command::new(&python)
+    let out = coordinator::run::peer::command_without_inherited_descriptors(&python)
         .current_dir(workspace())
         .arg("examples/python/check_watch.py")
         .arg(executable("clogsim"))
