@@ -620,7 +620,25 @@ impl<'a> CheckpointWriter<'a> {
             format!("flush the directory {} to disk", dir.display()),
             "; the checkpoint is written but may not survive a power failure",
         ))?;
+        remove_stale_temporaries(dir, &file_name.to_string_lossy());
         Ok(self.file_len())
+    }
+}
+
+/// Removes temporary files of `file_name` left in `dir` by writers of other processes that
+/// stopped between creating and renaming them (a crash mid-checkpoint): `.<name>.tmp-<pid>-<n>`
+/// with a pid other than ours. Best effort: a file that cannot be removed stays.
+fn remove_stale_temporaries(dir: &Path, file_name: &str) {
+    let prefix = format!(".{file_name}.tmp-");
+    let ours = format!("{prefix}{}-", std::process::id());
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&prefix) && !name.starts_with(&ours) {
+            let _ = fs::remove_file(entry.path());
+        }
     }
 }
 
@@ -1225,10 +1243,22 @@ mod tests {
         assert_eq!(r.get_exact::<u32>("odd_u32", 3, "").unwrap(), &u[..]);
         let names: Vec<_> = r.sections().iter().map(|s| s.name.as_str()).collect();
         assert_eq!(names, ["populations", "odd_u32", "ids", "parts", "empty"]);
-        // No temporary file is left behind; overwriting replaces the old file.
+        // No temporary file is left behind; overwriting replaces the old file; temporaries of
+        // a writer that crashed before renaming (another pid) are cleaned up, other files kept.
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let stale = dir.path().join(format!(".{name}.tmp-999999999-0"));
+        fs::write(&stale, b"half a checkpoint").unwrap();
+        let unrelated = dir.path().join(".other.ckpt.tmp-999999999-0");
+        fs::write(&unrelated, b"x").unwrap();
         let w2 = CheckpointWriter::new(ROLE_FLUID, 1, 2, 3);
         w2.write_atomically(&path).unwrap();
         assert_eq!(Checkpoint::read(&path).unwrap().step(), 2);
+        assert!(!stale.exists(), "the stale temporary is removed");
+        assert!(
+            unrelated.exists(),
+            "another file's temporary is not ours to remove"
+        );
+        fs::remove_file(&unrelated).unwrap();
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
