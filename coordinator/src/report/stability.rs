@@ -364,7 +364,11 @@ mod tests {
             let caps = s.capsules.as_ref().unwrap();
             // κ_s = 2.22e-4 / Ca: 0.222 for the paper's "rigid" Ca = 0.001.
             let ks = caps.shear_modulus.unwrap();
-            assert!((ks * c.capillary_number - 2.22e-4).abs() < 1e-12, "{}", c.name);
+            assert!(
+                (ks * c.capillary_number - 2.22e-4).abs() < 1e-12,
+                "{}",
+                c.name
+            );
             let f = c.force_factor.unwrap_or(10.0) * 2.22e-6;
             assert!((s.fluid.body_force[2] - f).abs() < 1e-15, "{}", c.name);
             assert_eq!(caps.count, 38);
