@@ -120,7 +120,8 @@ pub struct StabilityRow {
     pub repulsion_strength: f64,
     /// Steps run.
     pub steps: u64,
-    /// `stable` or `stopped: <diagnosis>`.
+    /// `stable`, `overlap: …` (ran to the end, but the minimum gap went negative) or
+    /// `stopped: <diagnosis>`.
     pub outcome: String,
     /// Largest |ΔV|/V₀ over the run (from /capsules/health).
     pub max_volume_drift: f64,
@@ -254,6 +255,14 @@ pub fn stability_report(
         };
         let (drift, area, min_gap, first_gap, escapees, nan_free) =
             inspect(&out_dir.join("results.h5"));
+        let text = if outcome.is_ok() && min_gap < 0.0 {
+            format!(
+                "overlap: a node went {:.3} Δx through a wall or another membrane (ε̄ too weak for the load); no NaN, volume kept",
+                -min_gap
+            )
+        } else {
+            text
+        };
         let row = StabilityRow {
             case: c.clone(),
             shear_modulus: protocol::scene::Derived::of(&scene)
