@@ -214,43 +214,50 @@ pub fn capsule_table(h: &ObservablesHeader, rows: &[f64]) -> String {
 
 /// `clogsim ps`: prints the running simulations, one per line.
 pub fn print_runs(wait: Duration) -> Result<(), LiveError> {
-    let runs = find_runs(wait)?;
-    let (alive, gone): (Vec<_>, Vec<_>) = runs.into_iter().partition(Sighting::alive);
+    print!("{}", format_runs(&find_runs(wait)?, wait));
+    Ok(())
+}
+
+/// The table `clogsim ps` prints: one line per live run (header first), and a note on the
+/// finished runs whose services are still listed.
+pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
+    let (alive, gone): (Vec<&Sighting>, Vec<&Sighting>) = runs.iter().partition(|r| r.alive());
+    let mut out = String::new();
     if alive.is_empty() {
-        println!("no clogsim simulation is running on this machine");
+        out += "no clogsim simulation is running on this machine\n";
     } else {
-        println!(
-            "{:<16}  {:<28}  {:>8}  {:<24}  STATUS",
+        out += &format!(
+            "{:<16}  {:<28}  {:>8}  {:<24}  STATUS\n",
             "RUN", "SCENE", "PID", "STATE"
         );
     }
     for r in &alive {
-        match &r.latest {
-            Some((h, _)) => println!(
-                "{:016x}  {:<28}  {:>8}  {:<24}  {}",
+        out += &match &r.latest {
+            Some((h, _)) => format!(
+                "{:016x}  {:<28}  {:>8}  {:<24}  {}\n",
                 r.run_id,
                 h.scene_name(),
                 h.pid,
                 state_of(h),
                 describe(h)
             ),
-            None => println!(
-                "{:016x}  {:<28}  {:>8}  {:<24}  no sample within {:.1} s",
+            None => format!(
+                "{:016x}  {:<28}  {:>8}  {:<24}  no sample within {:.1} s\n",
                 r.run_id,
                 "?",
                 "?",
                 "starting?",
                 wait.as_secs_f64()
             ),
-        }
+        };
     }
     if !gone.is_empty() {
-        println!(
-            "({} finished run(s) whose services are still listed are not shown)",
+        out += &format!(
+            "({} finished run(s) whose services are still listed are not shown)\n",
             gone.len()
         );
     }
-    Ok(())
+    out
 }
 
 fn state_of(h: &ObservablesHeader) -> String {
@@ -305,11 +312,16 @@ fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
     }
 }
 
-/// `clogsim watch`: follows run `which` (see [`pick`]) until it ends, one status line per
+/// `clogsim watch`: without `which`, lists the running simulations and follows the only one;
+/// with it, follows run `which` (see [`pick`]) until it ends, one status line per
 /// sample (redrawn in place on a terminal); with `once`, prints the latest sample and its
 /// capsule table and returns.
 pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), LiveError> {
     let runs = find_runs(Duration::from_millis(500))?;
+    if which.is_none() && !once {
+        // Without a run named: the list first, then the run if it is the only one.
+        print!("{}", format_runs(&runs, Duration::from_millis(500)));
+    }
     let run_id = pick(&runs, which)?;
     let node = make_node::<ipc::Service>(&format!("clogsim-watch-{}", std::process::id()))?;
     let sub = subscribe(&node, run_id)?;
