@@ -317,12 +317,24 @@ fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
 /// sample (redrawn in place on a terminal); with `once`, prints the latest sample and its
 /// capsule table and returns.
 pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), LiveError> {
-    let runs = find_runs(Duration::from_millis(500))?;
-    if which.is_none() && !once {
-        // Without a run named: the list first, then the run if it is the only one.
-        print!("{}", format_runs(&runs, Duration::from_millis(500)));
-    }
-    let run_id = pick(&runs, which)?;
+    // A named run may not have handed over its first sample yet (a loaded machine): look again
+    // until `wait` has passed.
+    let deadline = Instant::now() + wait;
+    let run_id = loop {
+        let runs = find_runs(Duration::from_millis(500))?;
+        if which.is_none() {
+            if !once {
+                // Without a run named: the list first, then the run if it is the only one.
+                print!("{}", format_runs(&runs, Duration::from_millis(500)));
+            }
+            break pick(&runs, None)?;
+        }
+        match pick(&runs, which) {
+            Ok(id) => break id,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(200)),
+            Err(e) => return Err(e),
+        }
+    };
     let node = make_node::<ipc::Service>(&format!("clogsim-watch-{}", std::process::id()))?;
     let sub = subscribe(&node, run_id)?;
     let tty = std::io::stderr().is_terminal();

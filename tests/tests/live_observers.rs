@@ -340,7 +340,7 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
     let name = format!("live-cli-{}", std::process::id());
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("scene.toml");
-    let run = "steps = 4000\nstatus_interval = 50\nfinal_fields = false\nstall_timeout_s = 30.0\n[run.clog]\nstop_when_decided = false";
+    let run = "steps = 12000\nstatus_interval = 100\nfinal_fields = false\nstall_timeout_s = 30.0\n[run.clog]\nstop_when_decided = false";
     std::fs::write(&scene, two_capsule_channel(&name, run)).unwrap();
     let mut child = command_without_inherited_descriptors(executable("clogsim"))
         .arg("run")
@@ -358,10 +358,13 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
             .args(args)
             .output()
             .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-        )
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        if !out.status.success() {
+            // The failure's text goes where the assertions show it.
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            return (false, format!("{stdout}\n(stderr) {stderr}"));
+        }
+        (true, stdout)
     };
     let t = Instant::now();
     let listed = loop {
@@ -380,18 +383,18 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
         listed.contains(&child.id().to_string()),
         "pid in `{listed}`"
     );
-    let (ok, once) = clogsim(&["watch", &name, "--once"]);
+    let (ok, once) = clogsim(&["watch", &name, "--once", "--wait", "20"]);
     assert!(ok, "{once}");
     assert!(once.contains(&name) && once.contains("step "), "{once}");
     assert!(
         once.lines().any(|l| l.starts_with("capsule")),
         "capsule table: {once}"
     );
-    let (ok, followed) = clogsim(&["watch", &name]);
+    let (ok, followed) = clogsim(&["watch", &name, "--wait", "20"]);
     assert!(ok, "{followed}");
     let last = followed.lines().last().unwrap_or_default();
     assert!(
-        last.contains("step 4000/4000") && last.contains("finished"),
+        last.contains("step 12000/12000") && last.contains("finished"),
         "{last}"
     );
     assert!(child.wait().unwrap().success());
