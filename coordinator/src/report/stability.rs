@@ -198,12 +198,7 @@ fn inspect(results: &Path) -> (f64, f64, f64, f64, u64, bool) {
     let gaps = read_f64(&file, "capsules/health/min_gap");
     let min_gap = gaps.iter().copied().fold(f64::INFINITY, f64::min);
     let first_gap = gaps.first().copied().unwrap_or(f64::NAN);
-    let escapees = file
-        .dataset("clogging/escapees")
-        .and_then(|d| d.read_raw::<u64>())
-        .ok()
-        .and_then(|v| v.last().copied())
-        .unwrap_or(0);
+    let escapees = last_u64(&file, "clogging/escapees");
     let present = file
         .dataset("clogging/present")
         .and_then(|d| d.read_raw::<u64>())
@@ -289,9 +284,14 @@ pub fn stability_report(
     Ok(rows)
 }
 
+/// The last value of u64 dataset `name` of results file `results` (0 if none).
 fn read_u64_last(results: &Path, name: &str) -> u64 {
-    File::open(results)
-        .and_then(|f| f.dataset(name))
+    File::open(results).map_or(0, |f| last_u64(&f, name))
+}
+
+/// The last value of u64 dataset `name` (0 if absent or empty).
+fn last_u64(file: &File, name: &str) -> u64 {
+    file.dataset(name)
         .and_then(|d| d.read_raw::<u64>())
         .ok()
         .and_then(|v| v.last().copied())
