@@ -9,8 +9,9 @@ export PATH := $(CURDIR)/.venv/bin:$(HOME)/.cargo/bin:$(PATH)
 deps:
 	@./scripts/ensure-deps.sh
 
-# Main job: the quick demo (cases/demo.toml): 10 stiff capsules through a D/d = 1.25
-# constriction — some pass, then a clog; results, summary.json and the PNG figures in out/demo/.
+# Main job: the quick demo (cases/demo.toml): 5 stiff capsules at a D/d = 1.25 constriction —
+# three pass one by one, then a pair plugs the opening (a clog); results, summary.json and the
+# PNG figures in out/demo/.
 run: deps
 	$(CARGO) build --release --workspace --bins
 	./target/release/clogsim run cases/demo.toml

@@ -417,12 +417,35 @@ def write_checkpoint(path, role, run_id, step, scene_hash, sections):
         f.write(blob)
         f.flush()
         os.fsync(f.fileno())
+    if os.path.exists(path):
+        # Keep the checkpoint this one replaces (docs/PROTOCOL.md "Checkpoint and restore").
+        os.replace(path, previous_checkpoint_path(path))
     os.replace(tmp, path)
     dfd = os.open(os.path.dirname(path), os.O_RDONLY)
     try:
         os.fsync(dfd)
     finally:
         os.close(dfd)
+
+
+def previous_checkpoint_path(path):
+    """Where the checkpoint a new one replaces is kept: membrane.ckpt -> membrane.previous.ckpt."""
+    stem, ext = os.path.splitext(path)
+    return f"{stem}.previous{ext}"
+
+
+def read_checkpoint_of_step(path, role, step, scene_hash):
+    """The sections of the checkpoint of `step`: from `path`, or else from the one it replaced."""
+    problems = []
+    for candidate in (path, previous_checkpoint_path(path)):
+        if not os.path.exists(candidate):
+            problems.append(f"{candidate} is absent")
+            continue
+        try:
+            return candidate, read_checkpoint(candidate, role, step, scene_hash)
+        except Failure as e:
+            problems.append(str(e))
+    raise Failure(f"restore: no checkpoint of step {step}: " + "; ".join(problems))
 
 
 def read_checkpoint(path, role, step, scene_hash):
@@ -910,8 +933,9 @@ class Participant:
         self.status(S_ADVANCED)
 
     def restore(self, cmd):
-        path = self.checkpoint_path()
-        sec = read_checkpoint(path, "membrane", cmd.target_step, fnv1a64(self.scene.text.encode("utf-8")))
+        path, sec = read_checkpoint_of_step(
+            self.checkpoint_path(), "membrane", cmd.target_step, fnv1a64(self.scene.text.encode("utf-8"))
+        )
         for name in ("counters", "ids", "positions", "velocities", "mesh"):
             if name not in sec:
                 raise Failure(

@@ -81,7 +81,8 @@ fn walls_description(l: &Lattice) -> Vec<f64> {
 }
 
 /// Writes the solver's state after its last step to `path`, atomically (a crash leaves the old
-/// file or the new one), for run `run_id` of the scene of hash `scene_hash`
+/// file or the new one; the file it replaces is kept as
+/// [`protocol::checkpoint::previous_path`]), for run `run_id` of the scene of hash `scene_hash`
 /// ([`protocol::checkpoint::scene_hash`]). The header's step is [`FluidSolver::step`]. Returns
 /// the file size in bytes.
 pub fn save_fluid(
@@ -110,21 +111,28 @@ pub fn save_fluid(
         .section_f64(UX, &m.ux)
         .section_f64(UY, &m.uy)
         .section_f64(UZ, &m.uz);
-    w.write_atomically(path)
+    w.write_keeping_previous(path)
 }
 
 /// Restores the state saved by [`save_fluid`] at `path` into `solver`, which must be built from
 /// the same scene (hash `scene_hash`) — typically fresh from [`FluidSolver::from_scene`]; with
-/// `run_id`, the file must have been written by that run. Returns the step the state belongs to
+/// `run_id`, the file must have been written by that run; with `step`, the state of that step is
+/// taken from `path` or, failing that, from the file it replaced
+/// ([`Checkpoint::read_of_step`]). Returns the step the state belongs to
 /// (the solver's step count is set to it). Every check is made before anything is changed: on
 /// error the solver is untouched.
 pub fn restore_fluid(
     solver: &mut FluidSolver,
     path: &Path,
     run_id: Option<u64>,
+    step: Option<u64>,
     scene_hash: u64,
 ) -> Result<u64, CheckpointError> {
-    let c = Checkpoint::read(path)?;
+    let c = match step {
+        Some(step) => Checkpoint::read_of_step(path, step)?,
+        None => Checkpoint::read(path)?,
+    };
+    let path = c.path();
     c.expect(ROLE_FLUID, scene_hash)?;
     if let Some(id) = run_id {
         c.expect_run_id(id)?;

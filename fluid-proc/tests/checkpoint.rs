@@ -149,14 +149,17 @@ fn resumed_run_is_bit_identical() {
             drop(b);
             let mut c = solver(channel(), relax, 1);
             c.advance_by(3); // whatever a fresh solver did before is overwritten
-            assert_eq!(restore_fluid(&mut c, &path, Some(RUN), hash).unwrap(), n);
+            assert_eq!(
+                restore_fluid(&mut c, &path, Some(RUN), None, hash).unwrap(),
+                n
+            );
             assert!(
                 state(&c) == at_n.clone().unwrap(),
                 "{relax:?}, n = {n}: restored state"
             );
             assert_eq!(c.status().unwrap(), {
                 let mut r = solver(channel(), relax, 1);
-                restore_fluid(&mut r, &path, None, hash).unwrap();
+                restore_fluid(&mut r, &path, None, None, hash).unwrap();
                 r.status().unwrap()
             });
             for k in n..2 * n {
@@ -184,7 +187,7 @@ fn saved(path: &Path) -> FluidSolver {
 fn restore_fails(lattice: Lattice, path: &Path, run: Option<u64>, hash: u64) -> CheckpointError {
     let mut s = solver(lattice, Relaxation::bgk(0.8), 1);
     let before = state(&s);
-    let e = restore_fluid(&mut s, path, run, hash).unwrap_err();
+    let e = restore_fluid(&mut s, path, run, None, hash).unwrap_err();
     assert!(
         state(&s) == before,
         "a failed restore changed the solver: {e}"
@@ -289,7 +292,10 @@ fn damaged_files_are_refused() {
     // The good file still restores.
     std::fs::write(&path, &good).unwrap();
     let mut s = solver(channel(), Relaxation::bgk(0.8), 1);
-    assert_eq!(restore_fluid(&mut s, &path, Some(RUN), hash).unwrap(), 10);
+    assert_eq!(
+        restore_fluid(&mut s, &path, Some(RUN), None, hash).unwrap(),
+        10
+    );
 }
 
 /// Save and load time and file size of the paper channel (300 × 50 × 15, D = 10). Run with
@@ -337,7 +343,7 @@ fn paper_channel_save_and_load_times() {
         reads.push(t.elapsed().as_secs_f64());
         drop(c);
         let t = Instant::now();
-        restore_fluid(&mut fresh, &path, Some(RUN), hash).unwrap();
+        restore_fluid(&mut fresh, &path, Some(RUN), None, hash).unwrap();
         loads.push(t.elapsed().as_secs_f64());
     }
     assert!(bits(fresh.populations()) == bits(s.populations()));

@@ -43,7 +43,8 @@ fn vectors(v: &[f64]) -> Vec<Vector3<f64>> {
         .collect()
 }
 
-/// Writes `state` to `path` atomically; returns the file size in bytes.
+/// Writes `state` to `path` atomically, keeping the file it replaces as
+/// [`protocol::checkpoint::previous_path`]; returns the file size in bytes.
 pub fn save_membrane(
     state: &MembraneState,
     run_id: u64,
@@ -66,18 +67,26 @@ pub fn save_membrane(
         .section_f64("positions", &x)
         .section_f64("previous", &p)
         .section_f64("velocities", &u);
-    w.write_atomically(path)
+    w.write_keeping_previous(path)
 }
 
 /// Reads a membrane checkpoint written for the scene of hash `scene_hash`, checking that its
 /// arrays agree with each other and with `initial` capsules of `nodes_per_capsule` nodes.
+///
+/// With `step`, the state of that step is taken from `path` or, failing that, from the file it
+/// replaced ([`Checkpoint::read_of_step`]).
 pub fn load_membrane(
     path: &Path,
+    step: Option<u64>,
     scene_hash: u64,
     initial: usize,
     nodes_per_capsule: usize,
 ) -> Result<MembraneState, CheckpointError> {
-    let c = Checkpoint::read(path)?;
+    let c = match step {
+        Some(step) => Checkpoint::read_of_step(path, step)?,
+        None => Checkpoint::read(path)?,
+    };
+    let path = c.path();
     c.expect(ROLE_MEMBRANE, scene_hash)?;
     let incompatible = |what: String| CheckpointError::Incompatible {
         path: path.to_path_buf(),
@@ -159,10 +168,14 @@ mod tests {
         let path = dir.join("membrane.ckpt");
         let s = state();
         save_membrane(&s, 7, 42, &path).unwrap();
-        assert_eq!(load_membrane(&path, 42, 5, 3).unwrap(), s);
-        let other_scene = load_membrane(&path, 43, 5, 3).unwrap_err().to_string();
+        assert_eq!(load_membrane(&path, None, 42, 5, 3).unwrap(), s);
+        let other_scene = load_membrane(&path, None, 43, 5, 3)
+            .unwrap_err()
+            .to_string();
         assert!(other_scene.contains("another scene"), "{other_scene}");
-        let other_mesh = load_membrane(&path, 42, 5, 4).unwrap_err().to_string();
+        let other_mesh = load_membrane(&path, None, 42, 5, 4)
+            .unwrap_err()
+            .to_string();
         assert!(other_mesh.contains("3 nodes"), "{other_mesh}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -593,7 +593,8 @@ fn checkpoint_or_restore(
         tracing::info!(step = caps.step, bytes, path = %path.display(), "membrane checkpoint written");
         return Ok(());
     }
-    let state = load_membrane(&path, hash, caps.initial, npc).map_err(fail)?;
+    let state =
+        load_membrane(&path, Some(cmd.target_step), hash, caps.initial, npc).map_err(fail)?;
     if state.step != cmd.target_step {
         return Err(ParticipantError::Coordinator(format!(
             "{} holds step {}, the coordinator resumes at step {}",

@@ -156,6 +156,17 @@ impl fmt::Display for ElementType {
 /// What can go wrong writing, reading or restoring a checkpoint. Every message names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    /// Neither the checkpoint nor the one it replaced holds the step asked for.
+    #[error(
+        "no checkpoint of step {step}: {found}; the coordinator's checkpoint names step {step}: \
+         resume from a complete set of checkpoint files (or restart the run)"
+    )]
+    NoCheckpointOfStep {
+        /// The step asked for.
+        step: u64,
+        /// What each candidate file holds (or why it could not be read).
+        found: String,
+    },
     /// An I/O operation failed.
     #[error("checkpoint {}: cannot {action}: {source}{hint}", path.display())]
     Io {
@@ -563,6 +574,25 @@ impl<'a> CheckpointWriter<'a> {
     /// one: a temporary file in the same directory is written, flushed to disk (fsync), renamed
     /// over `path`, and the directory is flushed. Returns the file size in bytes.
     pub fn write_atomically(&self, path: &Path) -> Result<u64, CheckpointError> {
+        self.write_replacing(path, None)
+    }
+
+    /// Like [`CheckpointWriter::write_atomically`], but the file at `path`, if any, is kept as
+    /// [`previous_path`]`(path)` (replacing the one kept before): the new file is written and
+    /// flushed first, then the old one is renamed aside, then the new one into place. A crash at
+    /// any point leaves the newest complete checkpoint at `path` or at the previous path, and the
+    /// one before it at the previous path — what [`Checkpoint::read_of_step`] needs to find the
+    /// step the coordinator's bookkeeping names when a crash came between the participants'
+    /// writes and the coordinator's.
+    pub fn write_keeping_previous(&self, path: &Path) -> Result<u64, CheckpointError> {
+        self.write_replacing(path, Some(&previous_path(path)))
+    }
+
+    fn write_replacing(
+        &self,
+        path: &Path,
+        previous: Option<&Path>,
+    ) -> Result<u64, CheckpointError> {
         static SERIAL: AtomicU64 = AtomicU64::new(0);
         let err = |action: String, hint: &'static str| {
             move |source| CheckpointError::Io {
@@ -607,6 +637,14 @@ impl<'a> CheckpointWriter<'a> {
                 space,
             ))?;
             drop(file);
+            if let Some(previous) = previous
+                && path.exists()
+            {
+                fs::rename(path, previous).map_err(err(
+                    format!("keep the checkpoint it replaces as {}", previous.display()),
+                    space,
+                ))?;
+            }
             fs::rename(&tmp, path).map_err(err(
                 format!("rename the temporary file {tmp_name} over it"),
                 space,
@@ -623,6 +661,19 @@ impl<'a> CheckpointWriter<'a> {
         remove_stale_temporaries(dir, &file_name.to_string_lossy());
         Ok(self.file_len())
     }
+}
+
+/// Where [`CheckpointWriter::write_keeping_previous`] keeps the checkpoint it replaces:
+/// `<dir>/<stem>.previous.<ext>` beside `path` (`fluid.ckpt` → `fluid.previous.ckpt`).
+pub fn previous_path(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}.previous.{}", ext.to_string_lossy()),
+        None => format!("{stem}.previous"),
+    };
+    path.with_file_name(name)
 }
 
 /// Removes temporary files of `file_name` left in `dir` by writers of other processes that
@@ -720,6 +771,29 @@ impl Checkpoint {
         file.read_exact(&mut bytes_mut(&mut words)[..len])
             .map_err(io_err("read it"))?;
         Checkpoint::parse(path.to_path_buf(), words, len)
+    }
+
+    /// Reads the checkpoint of `step`: the file at `path`, or else the one it replaced
+    /// ([`previous_path`]) — after a crash between the participants' checkpoint writes and the
+    /// coordinator's, `path` may already hold a later step than the one the coordinator's
+    /// bookkeeping names. Either file must pass every check of [`Checkpoint::read`].
+    pub fn read_of_step(path: &Path, step: u64) -> Result<Checkpoint, CheckpointError> {
+        let mut found = Vec::new();
+        for candidate in [path.to_path_buf(), previous_path(path)] {
+            if !candidate.exists() {
+                found.push(format!("{} is absent", candidate.display()));
+                continue;
+            }
+            match Checkpoint::read(&candidate) {
+                Ok(c) if c.step() == step => return Ok(c),
+                Ok(c) => found.push(format!("{} holds step {}", candidate.display(), c.step())),
+                Err(e) => found.push(e.to_string()),
+            }
+        }
+        Err(CheckpointError::NoCheckpointOfStep {
+            step,
+            found: found.join("; "),
+        })
     }
 
     /// Checks the bytes of a checkpoint file; `path` only names it in messages.
@@ -1214,6 +1288,50 @@ mod tests {
         assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
         assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
         assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn the_replaced_checkpoint_is_kept_and_found_by_its_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("membrane.ckpt");
+        let previous = dir.path().join("membrane.previous.ckpt");
+        assert_eq!(previous_path(&path), previous);
+        let data = [1.0, 2.0];
+        let write = |step: u64| {
+            let mut w = CheckpointWriter::new(ROLE_MEMBRANE, 7, step, 42);
+            w.section_f64("x", &data);
+            w.write_keeping_previous(&path).unwrap();
+        };
+        write(100);
+        assert!(!previous.exists(), "nothing to keep on the first write");
+        write(200);
+        write(300);
+        let step_at = |p: &Path| Checkpoint::read(p).unwrap().step();
+        assert_eq!((step_at(&path), step_at(&previous)), (300, 200));
+        assert_eq!(Checkpoint::read_of_step(&path, 300).unwrap().path(), path);
+        assert_eq!(
+            Checkpoint::read_of_step(&path, 200).unwrap().path(),
+            previous
+        );
+        // Step 100 was replaced twice: gone, and the error says what each file holds.
+        let e = Checkpoint::read_of_step(&path, 100)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no checkpoint of step 100"), "{e}");
+        assert!(e.contains("membrane.ckpt holds step 300"), "{e}");
+        assert!(e.contains("membrane.previous.ckpt holds step 200"), "{e}");
+        // A crash between renaming the old file aside and the new one into place: the current
+        // path is missing, the previous one still serves.
+        fs::remove_file(&path).unwrap();
+        assert_eq!(Checkpoint::read_of_step(&path, 200).unwrap().step(), 200);
+        let e = Checkpoint::read_of_step(&path, 300)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is absent"), "{e}");
+        // A damaged current file does not hide the previous one.
+        write(400);
+        fs::write(&path, b"CLOGCKPT garbage").unwrap();
+        assert_eq!(Checkpoint::read_of_step(&path, 200).unwrap().step(), 200);
     }
 
     #[test]

@@ -126,6 +126,40 @@ fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
 }
 
 #[test]
+fn a_crash_after_the_participants_checkpoint_resumes_from_the_previous_one() {
+    // The window a crash can hit: both participants have renamed their checkpoint of step 200
+    // into place, the coordinator has not yet written coordinator.json (still step 100).
+    // Made by hand: checkpoint at 100, keep that coordinator.json, go on to 200 (checkpoint),
+    // put the old coordinator.json back. The resume must take the participants' files of step
+    // 100 (`<role>.previous.ckpt`) and end bit-identical to a run that never stopped.
+    let (da, dc) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let a = run_scene(&scene(400, 0), &opts(da.path())).unwrap();
+    let c1 = run_scene(&scene(100, 100), &opts(dc.path())).unwrap();
+    assert_eq!(c1.checkpoint_step, Some(100));
+    let ckpt = dc.path().join("checkpoint");
+    let book_100 = std::fs::read(ckpt.join("coordinator.json")).unwrap();
+    let c2 = resume_run(&opts(dc.path()), Some(200)).unwrap();
+    assert_eq!(c2.checkpoint_step, Some(200));
+    let step_of = |name: &str| {
+        protocol::checkpoint::Checkpoint::read(&ckpt.join(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .step()
+    };
+    for role in ["fluid", "membrane"] {
+        assert_eq!(step_of(&format!("{role}.ckpt")), 200, "{role}");
+        assert_eq!(
+            step_of(&format!("{role}.previous.ckpt")),
+            100,
+            "{role} kept"
+        );
+    }
+    std::fs::write(ckpt.join("coordinator.json"), book_100).unwrap();
+    let c = resume_run(&opts(dc.path()), Some(400)).unwrap();
+    assert_eq!(c.steps, 400);
+    assert_same_results(&a, &c);
+}
+
+#[test]
 fn ctrl_c_leaves_a_checkpoint_and_resume_finishes_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let case = dir.path().join("resume.toml");

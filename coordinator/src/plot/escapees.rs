@@ -16,7 +16,7 @@ pub const SIZE: (u32, u32) = (1200, 700);
 /// How the figure is named in notes.
 const FIGURE: &str = "N(t) (escapees.png)";
 /// Height of the title strip above the chart, in pixels.
-const HEADER: u32 = 95;
+const HEADER: u32 = 105;
 
 /// The corners of a step line through the points (xᵢ, yᵢ): each value is held until the x at
 /// which it changes, then jumps; ends at the last x. Only corners are returned (no zero-length or
@@ -114,27 +114,29 @@ pub fn plot_escapees(results: &Results, png: &Path) -> Result<(), PlotError> {
             (FONT, 24).into_font(),
         ))
         .map_err(|e| err(&e))?;
-    let mut subtitle = match exit {
+    let subtitle = match exit {
         Some(z) => format!("N(t): capsules whose centroid passed the constriction exit z ≥ {z}"),
         None => "N(t): capsules counted as escaped".to_owned(),
     };
-    if let Some(reason) = outcome.reason.as_deref().filter(|r| !r.is_empty()) {
-        let short: String = reason.chars().take(100).collect();
-        let dots = if short.len() < reason.len() {
-            "…"
-        } else {
-            ""
-        };
-        subtitle.push_str(&format!(";  clog reason: {short}{dots}"));
-    }
     let grey_text = (FONT, 15).into_font().color(&BLACK.mix(0.75));
     header
-        .draw(&Text::new(subtitle, (20, 42), grey_text))
+        .draw(&Text::new(subtitle, (20, 38), grey_text.clone()))
         .map_err(|e| err(&e))?;
+    // The reason on a line of its own, cut to the width of the figure.
+    if let Some(reason) = outcome.reason.as_deref().filter(|r| !r.is_empty()) {
+        const REASON_CHARS: usize = 140;
+        let mut line: String = reason.chars().take(REASON_CHARS).collect();
+        if reason.chars().count() > REASON_CHARS {
+            line.push('…');
+        }
+        header
+            .draw(&Text::new(format!("why: {line}"), (20, 58), grey_text))
+            .map_err(|e| err(&e))?;
+    }
     // The legend, in the header so that it never hides a line.
     let legend_font: TextStyle = (FONT, 15).into();
     let mut x = 80;
-    let y = 78;
+    let y = 84;
     for (label, colour, width, dashed) in [
         ("N(t): escapees".to_owned(), blue, 3, false),
         ("capsules still simulated".to_owned(), orange, 2, false),

@@ -797,7 +797,12 @@ fn drive<S: iceoryx2::service::Service>(
     let mut last: StatusRecord;
     let reason;
     let mut decided: Option<String> = None;
-    let mut overlap_reported = false;
+    // An overlap before the checkpoint was already reported (and `first_overlap_step` set):
+    // a resumed run keeps that first step.
+    let mut overlap_reported = resume
+        .and_then(|b| b.recorder)
+        .and_then(|r| r.min_gap)
+        .is_some_and(|gap| gap < 0.0);
     if let Some(b) = resume {
         // Both participants load their checkpoint of step b.step.
         fluid.send(Action::Restore, b.step, 0)?;
