@@ -982,36 +982,12 @@ fn drive<S: iceoryx2::service::Service>(
         last = record;
         // Every record updates the observables (so that the final sample describes the last
         // step); a sample goes out at the observables interval.
-        {
-            let h = &mut obs.header;
-            h.header.step = step;
-            h.flow_rate = s.flow_rate;
-            h.mass = s.mass;
-            h.max_speed = s.max_speed;
-            h.wall_seconds = record.wall_seconds;
-            if let Some(ms) = membrane.as_ref().and_then(|m| m.got) {
-                h.present = ms.capsules;
-                obs.note_health(ms.max_volume_drift, ms.min_gap);
-            }
-            let h = &mut obs.header;
-            if let Some(w) = watch.as_ref() {
-                h.clog = match w.state() {
-                    crate::clog::ClogState::Undecided => ClogCode::Undecided,
-                    crate::clog::ClogState::Evacuated => ClogCode::Evacuated,
-                    crate::clog::ClogState::Clogged => ClogCode::Clogged,
-                } as u32;
-                h.escapees = w.escapees() as u32;
-                h.flow_throughs = w.flow_throughs();
-                h.since_progress = w.since_progress();
-                h.blocked = u32::from(w.blockages().last().is_some_and(|b| b.end_step.is_none()));
-            }
-            if let Some(c) = capsules.as_ref() {
-                obs.set_rows(c.observables());
-            }
-            if obs.due(step) {
-                obs.publish(step, RunPhase::Running)?;
-            }
-        }
+        obs.record(
+            &record,
+            membrane.as_ref().and_then(|m| m.got),
+            watch.as_ref(),
+            capsules.as_ref().map(|c| c.observables()),
+        )?;
         progress.update(step, || {
             format!(
                 "Q = {:.4e}  max|u| = {:.3e}{health}",

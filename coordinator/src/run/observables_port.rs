@@ -14,10 +14,13 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use membrane_proc::observables::CapsuleObservables;
-use protocol::observables::{CAPSULE_COLUMNS, ObservablesHeader, RunPhase};
+use protocol::messages::MembraneStatus;
+use protocol::observables::{CAPSULE_COLUMNS, ClogCode, ObservablesHeader, RunPhase};
 use protocol::services::{ServiceError, Side, observables_service};
 
 use super::RunError;
+use crate::clog::{ClogState, ClogWatch};
+use crate::output::StatusRecord;
 
 /// Publishes a run's observables.
 pub struct ObservablesPort<S: iceoryx2::service::Service> {
@@ -44,6 +47,47 @@ fn service_error(action: &'static str) -> impl Fn(String) -> RunError {
 }
 
 impl<S: iceoryx2::service::Service> ObservablesPort<S> {
+    /// Updates the next sample from a status record of the run (the fluid's figures), the
+    /// membrane's last status (capsules present, health), the clog watch and the capsule rows,
+    /// and publishes it when the record's step is due.
+    pub fn record(
+        &mut self,
+        record: &StatusRecord,
+        membrane: Option<MembraneStatus>,
+        watch: Option<&ClogWatch>,
+        capsules: Option<&[CapsuleObservables]>,
+    ) -> Result<(), RunError> {
+        let h = &mut self.header;
+        h.header.step = record.step;
+        h.flow_rate = record.flow_rate;
+        h.mass = record.mass;
+        h.max_speed = record.max_speed;
+        h.wall_seconds = record.wall_seconds;
+        if let Some(ms) = membrane {
+            h.present = ms.capsules;
+            self.note_health(ms.max_volume_drift, ms.min_gap);
+        }
+        if let Some(w) = watch {
+            let h = &mut self.header;
+            h.clog = match w.state() {
+                ClogState::Undecided => ClogCode::Undecided,
+                ClogState::Evacuated => ClogCode::Evacuated,
+                ClogState::Clogged => ClogCode::Clogged,
+            } as u32;
+            h.escapees = w.escapees() as u32;
+            h.flow_throughs = w.flow_throughs();
+            h.since_progress = w.since_progress();
+            h.blocked = u32::from(w.blockages().last().is_some_and(|b| b.end_step.is_none()));
+        }
+        if let Some(rows) = capsules {
+            self.set_rows(rows);
+        }
+        if self.due(record.step) {
+            self.publish(record.step, RunPhase::Running)?;
+        }
+        Ok(())
+    }
+
     /// Creates the observables service of run `run_id` for a scene named `scene` with
     /// `capsules` capsules (rows), sampled every `every` steps (0: only the start and the end).
     pub fn create(
