@@ -1,6 +1,8 @@
 //! `clogsim check`: a scene's summary and its derived numbers (SPEC.md §1).
 
-use protocol::scene::{Derived, Scene};
+use protocol::scene::{DEFAULT_REPULSION_STRENGTH, Derived, Scene};
+
+use crate::report::PAPER_FORCE;
 
 /// The text `clogsim check` prints for a validated scene.
 pub fn describe_scene(file: &str, scene: &Scene) -> String {
@@ -60,9 +62,6 @@ pub fn describe_scene(file: &str, scene: &Scene) -> String {
     out
 }
 
-/// The body force of the paper, f_z (SPEC.md §1), at which the default ε̄ was measured.
-const PAPER_BODY_FORCE: f64 = 2.22e-6;
-
 /// A note when the scene drives harder than the paper but keeps a repulsion ε̄ below the
 /// paper's default scaled with the force: the load pressing membranes together grows with the
 /// driving force, and reports/stability.txt measured overlaps (negative gaps) at 10× the
@@ -70,12 +69,12 @@ const PAPER_BODY_FORCE: f64 = 2.22e-6;
 fn repulsion_note(scene: &Scene) -> Option<String> {
     let c = scene.capsules.as_ref()?;
     let f = scene.fluid.body_force;
-    let ratio = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt() / PAPER_BODY_FORCE;
-    let scaled = 1e-4 * ratio;
+    let ratio = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt() / PAPER_FORCE;
+    let scaled = DEFAULT_REPULSION_STRENGTH * ratio;
     (ratio > 1.5 && c.repulsion_strength < scaled).then(|| {
         format!(
             "note: the body force is {ratio:.1}× the paper's but capsules.repulsion_strength = {:e} \
-             (the paper-force default is 1e-4); at 10× the paper's force 1e-4 let membranes overlap \
+             (the paper-force default is {DEFAULT_REPULSION_STRENGTH:e}); at 10× the paper's force 1e-4 let membranes overlap \
              and 1e-3 did not (reports/stability.txt): consider repulsion_strength = {scaled:.1e}, \
              scaled with the force\n",
             c.repulsion_strength

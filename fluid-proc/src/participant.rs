@@ -471,14 +471,8 @@ fn checkpoint_or_restore(
         let bytes = save_fluid(solver, cmd.header.run_id, hash, &path).map_err(fail)?;
         tracing::info!(step = solver.step(), bytes, path = %path.display(), "fluid checkpoint written");
     } else {
+        // restore_fluid takes the file of that step (or refuses), so `step` is the target.
         let step = restore_fluid(solver, &path, None, Some(cmd.target_step), hash).map_err(fail)?;
-        if step != cmd.target_step {
-            return Err(ParticipantError::Coordinator(format!(
-                "{} holds step {step}, the coordinator resumes at step {}",
-                path.display(),
-                cmd.target_step
-            )));
-        }
         tracing::info!(step, path = %path.display(), "fluid state restored");
     }
     Ok(())

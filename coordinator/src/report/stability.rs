@@ -306,7 +306,7 @@ pub fn format_stability_row(r: &StabilityRow) -> String {
     format!(
         "{:20}  {:4.0}  {:6.0e}  {:4.2}  {:6.3}  {:7.4}  {:9.2}  {:6}  {:10.2e}  {:10.2e}  {:7.3}  {:7.3}  {:4}  {:8}  {:6.0}  {}",
         r.case.name,
-        r.body_force / 2.22e-6,
+        r.body_force / super::PAPER_FORCE,
         r.repulsion_strength,
         r.case.width_ratio,
         r.case.capillary_number,

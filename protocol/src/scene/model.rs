@@ -244,8 +244,12 @@ fn default_bending_ratio() -> f64 {
 fn default_volume_modulus() -> f64 {
     1.0
 }
+/// Default ε̄ of `capsules.repulsion_strength`: measured to keep every gap positive at the
+/// paper's body force (reports/stability.txt); not enough under a 10× stronger drive.
+pub const DEFAULT_REPULSION_STRENGTH: f64 = 1.0e-4;
+
 fn default_repulsion_strength() -> f64 {
-    1.0e-4
+    DEFAULT_REPULSION_STRENGTH
 }
 fn default_repulsion_range() -> f64 {
     1.0
