@@ -145,8 +145,14 @@ pub fn subscribe_by_scene(
 
 /// One line about a run: step and limit, speed, ETA, phase and clog state, N(t), health.
 pub fn describe(h: &ObservablesHeader) -> String {
-    let phase = h.run_phase().map_or("?", |p| p.name());
-    let clog = h.clog_code().map_or("?", |c| c.name());
+    let mut line = progress(h);
+    line += &format!("  {}", state_of(h));
+    line += &counts_and_health(h);
+    line
+}
+
+/// Step and limit, speed and ETA.
+fn progress(h: &ObservablesHeader) -> String {
     let mut line = format!(
         "step {}/{} ({:.1} %)",
         h.header.step,
@@ -157,14 +163,28 @@ pub fn describe(h: &ObservablesHeader) -> String {
         let eta = h.total_steps.saturating_sub(h.header.step) as f64 / h.steps_per_second;
         line += &format!(", {:.0} steps/s, ETA {}", h.steps_per_second, hms(eta));
     }
-    line += &format!("  {phase}");
+    line
+}
+
+/// The run phase, and for a capsule run its clog state (`running, undecided (blocked)`).
+fn state_of(h: &ObservablesHeader) -> String {
+    let phase = h.run_phase().map_or("?", |p| p.name());
+    if h.initial_capsules == 0 {
+        return phase.to_owned();
+    }
+    let clog = h.clog_code().map_or("?", |c| c.name());
+    let blocked = if h.blocked == 1 { " (blocked)" } else { "" };
+    format!("{phase}, {clog}{blocked}")
+}
+
+/// N(t), capsules present, flow-throughs, health and flow rate, each after two spaces (empty
+/// for a pure-fluid run before its flow rate is known).
+fn counts_and_health(h: &ObservablesHeader) -> String {
+    let mut line = String::new();
     if h.initial_capsules > 0 {
         line += &format!(
-            ", {clog}{}  N = {}/{}  present {}",
-            if h.blocked == 1 { " (blocked)" } else { "" },
-            h.escapees,
-            h.initial_capsules,
-            h.present
+            "  N = {}/{}  present {}",
+            h.escapees, h.initial_capsules, h.present
         );
         if h.flow_throughs.is_finite() {
             line += &format!(
@@ -227,22 +247,23 @@ pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
         out += "no clogsim simulation is running on this machine\n";
     } else {
         out += &format!(
-            "{:<16}  {:<28}  {:>8}  {:<24}  STATUS\n",
+            "{:<16}  {:<28}  {:>8}  {:<28}  STATUS\n",
             "RUN", "SCENE", "PID", "STATE"
         );
     }
     for r in &alive {
         out += &match &r.latest {
             Some((h, _)) => format!(
-                "{:016x}  {:<28}  {:>8}  {:<24}  {}\n",
+                "{:016x}  {:<28}  {:>8}  {:<28}  {}{}\n",
                 r.run_id,
                 h.scene_name(),
                 h.pid,
                 state_of(h),
-                describe(h)
+                progress(h),
+                counts_and_health(h)
             ),
             None => format!(
-                "{:016x}  {:<28}  {:>8}  {:<24}  no sample within {:.1} s\n",
+                "{:016x}  {:<28}  {:>8}  {:<28}  no sample within {:.1} s\n",
                 r.run_id,
                 "?",
                 "?",
@@ -258,14 +279,6 @@ pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
         );
     }
     out
-}
-
-fn state_of(h: &ObservablesHeader) -> String {
-    let phase = h.run_phase().map_or("?", |p| p.name());
-    match h.clog_code() {
-        Some(c) if h.initial_capsules > 0 => format!("{phase}, {}", c.name()),
-        _ => phase.to_owned(),
-    }
 }
 
 /// Picks the run `which` names (a run id prefix or a scene name) among the live ones; without
@@ -386,5 +399,60 @@ pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), Live
             return Ok(());
         }
         std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::observables::ClogCode;
+
+    fn running_capsule_run() -> ObservablesHeader {
+        let mut h = ObservablesHeader::new(0xabc, "paper", std::process::id(), 3_000_000);
+        h.header.step = 104_000;
+        h.phase = RunPhase::Running as u32;
+        h.clog = ClogCode::Undecided as u32;
+        h.blocked = 1;
+        h.initial_capsules = 38;
+        h.present = 36;
+        h.escapees = 2;
+        h.steps_per_second = 68.0;
+        h.min_gap = 0.72;
+        h
+    }
+
+    #[test]
+    fn ps_names_the_state_once_in_its_own_column() {
+        let h = running_capsule_run();
+        let table = format_runs(
+            &[Sighting {
+                run_id: 0xabc,
+                latest: Some((h, Vec::new())),
+            }],
+            Duration::from_millis(1),
+        );
+        let row = table.lines().nth(1).expect("one row under the header");
+        assert_eq!(row.matches("undecided").count(), 1, "{table}");
+        assert!(row.contains("running, undecided (blocked)"), "{table}");
+        assert!(
+            row.contains("step 104000/3000000") && row.contains("N = 2/38  present 36"),
+            "{table}"
+        );
+        // The STATUS column starts where the header says.
+        let status_at = table.find("STATUS").expect("header");
+        assert!(row[status_at..].starts_with("step "), "{table}");
+    }
+
+    #[test]
+    fn watch_line_has_progress_state_and_counts_in_that_order() {
+        let line = describe(&running_capsule_run());
+        let at = |s: &str| {
+            line.find(s)
+                .unwrap_or_else(|| panic!("{s} missing in {line}"))
+        };
+        assert!(at("step 104000") < at("running, undecided (blocked)"));
+        assert!(at("running, undecided") < at("N = 2/38"));
+        assert!(at("N = 2/38") < at("gap ≥ 0.72"));
+        assert_eq!(line.matches("undecided").count(), 1, "{line}");
     }
 }

@@ -29,7 +29,7 @@
 //! The header's step is the solver's step count. In Python, `numpy.frombuffer(data, "<f8",
 //! 19 * n, offset).reshape(19, nz, ny, nx)` views the populations.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use protocol::checkpoint::{Checkpoint, CheckpointError, CheckpointWriter, ROLE_FLUID, fnv1a64};
 
@@ -118,20 +118,17 @@ pub fn save_fluid(
 /// the same scene (hash `scene_hash`) — typically fresh from [`FluidSolver::from_scene`]; with
 /// `run_id`, the file must have been written by that run; with `step`, the state of that step is
 /// taken from `path` or, failing that, from the file it replaced
-/// ([`Checkpoint::read_of_step`]). Returns the step the state belongs to
-/// (the solver's step count is set to it). Every check is made before anything is changed: on
-/// error the solver is untouched.
+/// ([`Checkpoint::read_of_step`]). Returns the step the state belongs to (the solver's step
+/// count is set to it) and the file it came from. Every check is made before anything is
+/// changed: on error the solver is untouched.
 pub fn restore_fluid(
     solver: &mut FluidSolver,
     path: &Path,
     run_id: Option<u64>,
     step: Option<u64>,
     scene_hash: u64,
-) -> Result<u64, CheckpointError> {
-    let c = match step {
-        Some(step) => Checkpoint::read_of_step(path, step)?,
-        None => Checkpoint::read(path)?,
-    };
+) -> Result<(u64, PathBuf), CheckpointError> {
+    let c = Checkpoint::read_for(path, step)?;
     let path = c.path();
     c.expect(ROLE_FLUID, scene_hash)?;
     if let Some(id) = run_id {
@@ -230,5 +227,5 @@ pub fn restore_fluid(
     }
     m.step = counters[1];
     solver.set_step(counters[0]);
-    Ok(c.step())
+    Ok((c.step(), path.to_path_buf()))
 }

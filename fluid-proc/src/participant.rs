@@ -14,13 +14,13 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use protocol::checkpoint::{CheckpointError, ROLE_FLUID, scene_hash};
+use protocol::checkpoint::{CheckpointError, ROLE_FLUID};
 use protocol::messages::{
     Action, Command, FIELD_COMPONENTS, FLAG_SEND_FIELDS, FieldHeader, FluidStatus, Header,
     MessageKind, NodeError, NodeHeader, ParticipantState, Vec3, as_triples, as_triples_mut,
-    checkpoint_path, encode_message,
+    encode_message,
 };
-use protocol::participant::{Liveness, SceneWaitError, receive_scene};
+use protocol::participant::{CheckpointTarget, Liveness, SceneWaitError, receive_scene};
 use protocol::scene::{Scene, parse_scene};
 use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, FluidServices, ServiceError, Side, make_node,
@@ -447,33 +447,21 @@ fn checkpoint_or_restore(
     scene_text: &str,
     solver: &mut FluidSolver,
 ) -> Result<(), ParticipantError> {
-    let output = scene.run.output.as_deref().ok_or_else(|| {
-        ParticipantError::Coordinator(
-            "checkpoint or restore asked, but the scene names no run.output directory".into(),
-        )
-    })?;
-    let path = checkpoint_path(output, ROLE_FLUID);
-    let hash = scene_hash(scene_text);
+    let target = CheckpointTarget::of(scene, scene_text, ROLE_FLUID)
+        .map_err(ParticipantError::Coordinator)?;
+    let (path, hash) = (&target.path, target.scene_hash);
     let fail = |e: CheckpointError| ParticipantError::Coordinator(e.to_string());
     if cmd.action == Action::Checkpoint as u32 {
-        if solver.step() != cmd.target_step {
-            return Err(ParticipantError::Coordinator(format!(
-                "checkpoint asked at step {}, but the fluid is at step {}",
-                cmd.target_step,
-                solver.step()
-            )));
-        }
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                ParticipantError::Coordinator(format!("creating {}: {e}", dir.display()))
-            })?;
-        }
-        let bytes = save_fluid(solver, cmd.header.run_id, hash, &path).map_err(fail)?;
+        target
+            .prepare_save(cmd.target_step, solver.step(), "the fluid")
+            .map_err(ParticipantError::Coordinator)?;
+        let bytes = save_fluid(solver, cmd.header.run_id, hash, path).map_err(fail)?;
         tracing::info!(step = solver.step(), bytes, path = %path.display(), "fluid checkpoint written");
     } else {
         // restore_fluid takes the file of that step (or refuses), so `step` is the target.
-        let step = restore_fluid(solver, &path, None, Some(cmd.target_step), hash).map_err(fail)?;
-        tracing::info!(step, path = %path.display(), "fluid state restored");
+        let (step, served) =
+            restore_fluid(solver, path, None, Some(cmd.target_step), hash).map_err(fail)?;
+        tracing::info!(step, path = %served.display(), "fluid state restored");
     }
     Ok(())
 }

@@ -151,7 +151,7 @@ fn resumed_run_is_bit_identical() {
             c.advance_by(3); // whatever a fresh solver did before is overwritten
             assert_eq!(
                 restore_fluid(&mut c, &path, Some(RUN), None, hash).unwrap(),
-                n
+                (n, path.clone())
             );
             assert!(
                 state(&c) == at_n.clone().unwrap(),
@@ -265,6 +265,35 @@ fn other_lattices_scenes_and_runs_are_refused() {
 }
 
 #[test]
+fn a_restore_of_an_earlier_step_takes_the_previous_file_and_says_so() {
+    let dir = TempDir::new();
+    let path = dir.path().join("fluid.ckpt");
+    let mut s = saved(&path); // step 10
+    for k in 10..15 {
+        step(&mut s, k);
+    }
+    let hash = scene_hash(SCENE);
+    save_fluid(&s, RUN, hash, &path).unwrap(); // step 15; step 10 moves aside
+    let previous = protocol::checkpoint::previous_path(&path);
+    let mut r = solver(channel(), Relaxation::bgk(0.8), 1);
+    assert_eq!(
+        restore_fluid(&mut r, &path, Some(RUN), Some(10), hash).unwrap(),
+        (10, previous)
+    );
+    assert_eq!(
+        restore_fluid(&mut r, &path, Some(RUN), Some(15), hash).unwrap(),
+        (15, path.clone())
+    );
+    assert!(bits(r.populations()) == bits(s.populations()));
+    let mut q = solver(channel(), Relaxation::bgk(0.8), 1);
+    let e = restore_fluid(&mut q, &path, Some(RUN), Some(12), hash).unwrap_err();
+    assert!(
+        matches!(e, CheckpointError::NoCheckpointOfStep { step: 12, .. }),
+        "{e}"
+    );
+}
+
+#[test]
 fn damaged_files_are_refused() {
     let dir = TempDir::new();
     let path = dir.path().join("fluid.ckpt");
@@ -294,7 +323,7 @@ fn damaged_files_are_refused() {
     let mut s = solver(channel(), Relaxation::bgk(0.8), 1);
     assert_eq!(
         restore_fluid(&mut s, &path, Some(RUN), None, hash).unwrap(),
-        10
+        (10, path.clone())
     );
 }
 

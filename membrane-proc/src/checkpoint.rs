@@ -8,7 +8,7 @@
 //! Sections: `counters` (u64: step, N₀, nodes per capsule), `ids` (u32, M), `positions`,
 //! `previous`, `velocities` (f64, 3·M·n each, x y z per node, capsule after capsule).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use protocol::checkpoint::{Checkpoint, CheckpointError, CheckpointWriter, ROLE_MEMBRANE};
@@ -74,18 +74,15 @@ pub fn save_membrane(
 /// arrays agree with each other and with `initial` capsules of `nodes_per_capsule` nodes.
 ///
 /// With `step`, the state of that step is taken from `path` or, failing that, from the file it
-/// replaced ([`Checkpoint::read_of_step`]).
+/// replaced ([`Checkpoint::read_of_step`]). Returns the state and the file it came from.
 pub fn load_membrane(
     path: &Path,
     step: Option<u64>,
     scene_hash: u64,
     initial: usize,
     nodes_per_capsule: usize,
-) -> Result<MembraneState, CheckpointError> {
-    let c = match step {
-        Some(step) => Checkpoint::read_of_step(path, step)?,
-        None => Checkpoint::read(path)?,
-    };
+) -> Result<(MembraneState, PathBuf), CheckpointError> {
+    let c = Checkpoint::read_for(path, step)?;
     let path = c.path();
     c.expect(ROLE_MEMBRANE, scene_hash)?;
     let incompatible = |what: String| CheckpointError::Incompatible {
@@ -128,7 +125,7 @@ pub fn load_membrane(
     let velocities = arrays.pop().unwrap_or_default();
     let previous = arrays.pop().unwrap_or_default();
     let positions = arrays.pop().unwrap_or_default();
-    Ok(MembraneState {
+    let state = MembraneState {
         step: *step,
         initial,
         nodes_per_capsule,
@@ -136,7 +133,8 @@ pub fn load_membrane(
         positions,
         previous,
         velocities,
-    })
+    };
+    Ok((state, path.to_path_buf()))
 }
 
 #[cfg(test)]
@@ -168,7 +166,10 @@ mod tests {
         let path = dir.join("membrane.ckpt");
         let s = state();
         save_membrane(&s, 7, 42, &path).unwrap();
-        assert_eq!(load_membrane(&path, None, 42, 5, 3).unwrap(), s);
+        assert_eq!(
+            load_membrane(&path, None, 42, 5, 3).unwrap(),
+            (s, path.clone())
+        );
         let other_scene = load_membrane(&path, None, 43, 5, 3)
             .unwrap_err()
             .to_string();

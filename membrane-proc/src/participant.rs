@@ -15,13 +15,12 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use nalgebra::Vector3;
-use protocol::checkpoint::{CheckpointError, ROLE_MEMBRANE, scene_hash};
+use protocol::checkpoint::{CheckpointError, ROLE_MEMBRANE};
 use protocol::messages::{
     Action, Command, FLAG_SEND_CAPSULES, Header, MembraneStatus, MessageKind, NodeError,
-    NodeHeader, ParticipantState, RosterHeader, TopologyHeader, Vec3, as_triples, checkpoint_path,
-    encode_message,
+    NodeHeader, ParticipantState, RosterHeader, TopologyHeader, Vec3, as_triples, encode_message,
 };
-use protocol::participant::{Liveness, SceneWaitError, receive_scene};
+use protocol::participant::{CheckpointTarget, Liveness, SceneWaitError, receive_scene};
 use protocol::scene::{Derived, Scene, parse_scene};
 use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, MembraneServices, ServiceError, Side, make_node,
@@ -559,27 +558,15 @@ fn checkpoint_or_restore(
     scene_text: &str,
     caps: &mut Capsules,
 ) -> Result<(), ParticipantError> {
-    let output = scene.run.output.as_deref().ok_or_else(|| {
-        ParticipantError::Coordinator(
-            "checkpoint or restore asked, but the scene names no run.output directory".into(),
-        )
-    })?;
-    let path = checkpoint_path(output, ROLE_MEMBRANE);
-    let hash = scene_hash(scene_text);
+    let target = CheckpointTarget::of(scene, scene_text, ROLE_MEMBRANE)
+        .map_err(ParticipantError::Coordinator)?;
+    let (path, hash) = (&target.path, target.scene_hash);
     let fail = |e: CheckpointError| ParticipantError::Coordinator(e.to_string());
     let npc = caps.set.nodes_per_capsule;
     if cmd.action == Action::Checkpoint as u32 {
-        if caps.step != cmd.target_step {
-            return Err(ParticipantError::Coordinator(format!(
-                "checkpoint asked at step {}, but the membrane is at step {}",
-                cmd.target_step, caps.step
-            )));
-        }
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                ParticipantError::Coordinator(format!("creating {}: {e}", dir.display()))
-            })?;
-        }
+        target
+            .prepare_save(cmd.target_step, caps.step, "the membrane")
+            .map_err(ParticipantError::Coordinator)?;
         let state = MembraneState {
             step: caps.step,
             initial: caps.initial,
@@ -589,16 +576,16 @@ fn checkpoint_or_restore(
             previous: caps.previous.clone(),
             velocities: caps.velocities.clone(),
         };
-        let bytes = save_membrane(&state, cmd.header.run_id, hash, &path).map_err(fail)?;
+        let bytes = save_membrane(&state, cmd.header.run_id, hash, path).map_err(fail)?;
         tracing::info!(step = caps.step, bytes, path = %path.display(), "membrane checkpoint written");
         return Ok(());
     }
-    let state =
-        load_membrane(&path, Some(cmd.target_step), hash, caps.initial, npc).map_err(fail)?;
+    let (state, served) =
+        load_membrane(path, Some(cmd.target_step), hash, caps.initial, npc).map_err(fail)?;
     if state.step != cmd.target_step {
         return Err(ParticipantError::Coordinator(format!(
-            "{} holds step {}, the coordinator resumes at step {}",
-            path.display(),
+            "{} holds step {} in its counters, the coordinator resumes at step {}",
+            served.display(),
             state.step,
             cmd.target_step
         )));
@@ -619,7 +606,7 @@ fn checkpoint_or_restore(
     caps.ids = state.ids;
     caps.step = state.step;
     check_all(caps)?;
-    tracing::info!(step = caps.step, capsules = caps.ids.len(), path = %path.display(), "membrane state restored");
+    tracing::info!(step = caps.step, capsules = caps.ids.len(), path = %served.display(), "membrane state restored");
     Ok(())
 }
 

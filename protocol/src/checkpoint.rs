@@ -796,6 +796,16 @@ impl Checkpoint {
         })
     }
 
+    /// Reads the checkpoint a restore needs: with `step`, the file of that step
+    /// ([`Checkpoint::read_of_step`]: `path` or the one it replaced); without, the file at
+    /// `path` whatever step it holds. [`Checkpoint::path`] names the file that served.
+    pub fn read_for(path: &Path, step: Option<u64>) -> Result<Checkpoint, CheckpointError> {
+        match step {
+            Some(step) => Checkpoint::read_of_step(path, step),
+            None => Checkpoint::read(path),
+        }
+    }
+
     /// Checks the bytes of a checkpoint file; `path` only names it in messages.
     pub fn from_bytes(
         path: impl Into<PathBuf>,

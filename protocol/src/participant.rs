@@ -92,3 +92,81 @@ pub fn wait_for_wake<S: iceoryx2::service::Service>(
         Err(e) => Err(e),
     }
 }
+
+/// The checkpoint file a participant of `role` saves to and restores from, and the hash of the
+/// scene text it must match (docs/PROTOCOL.md, "Checkpoint and restore").
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointTarget {
+    /// `<run.output>/checkpoint/<role>.ckpt`.
+    pub path: std::path::PathBuf,
+    /// [`crate::checkpoint::scene_hash`] of the scene text received in the handshake.
+    pub scene_hash: u64,
+}
+
+impl CheckpointTarget {
+    /// The target of a `Checkpoint` or `Restore` command for a participant of `role` running
+    /// `scene` (parsed from `scene_text`); `Err` with the reason when the scene names no
+    /// `run.output` directory.
+    pub fn of(
+        scene: &crate::scene::Scene,
+        scene_text: &str,
+        role: &str,
+    ) -> Result<CheckpointTarget, String> {
+        let output = scene.run.output.as_deref().ok_or_else(|| {
+            "checkpoint or restore asked, but the scene names no run.output directory".to_owned()
+        })?;
+        Ok(CheckpointTarget {
+            path: crate::messages::checkpoint_path(output, role),
+            scene_hash: crate::checkpoint::scene_hash(scene_text),
+        })
+    }
+
+    /// Before a save: checks that the participant (`who`, e.g. "the fluid") is at the step the
+    /// command names, and creates the checkpoint directory.
+    pub fn prepare_save(&self, asked: u64, at: u64, who: &str) -> Result<(), String> {
+        if asked != at {
+            return Err(format!(
+                "checkpoint asked at step {asked}, but {who} is at step {at}"
+            ));
+        }
+        if let Some(dir) = self.path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::parse_scene;
+
+    #[test]
+    fn the_checkpoint_target_lies_under_run_output_and_a_save_checks_the_step() {
+        let dir = std::env::temp_dir().join(format!("clogsim-target-{}", std::process::id()));
+        let text = format!(
+            "[geometry]\nlength = 8\nwidth = 4\nheight = 4\n[fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 1e-6]\n\
+             [run]\nsteps = 1\noutput = {:?}\n",
+            dir.display().to_string()
+        );
+        let scene = parse_scene(&text, "test", "test", &[]).expect("a valid scene");
+        let t = CheckpointTarget::of(&scene, &text, "fluid").expect("run.output is set");
+        assert_eq!(t.path, dir.join("checkpoint").join("fluid.ckpt"));
+        assert_eq!(t.scene_hash, crate::checkpoint::scene_hash(&text));
+        let e = t.prepare_save(10, 9, "the fluid").unwrap_err();
+        assert_eq!(e, "checkpoint asked at step 10, but the fluid is at step 9");
+        assert!(
+            !dir.exists(),
+            "a refused save must not create the directory"
+        );
+        t.prepare_save(10, 10, "the fluid").expect("same step");
+        assert!(dir.join("checkpoint").is_dir());
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+
+        let bare = "[geometry]\nlength = 8\nwidth = 4\nheight = 4\n[fluid]\ntau = 1.0\nbody_force = [0.0, 0.0, 1e-6]\n\
+                    [run]\nsteps = 1\n";
+        let scene = parse_scene(bare, "test", "test", &[]).expect("a valid scene");
+        let e = CheckpointTarget::of(&scene, bare, "fluid").unwrap_err();
+        assert!(e.contains("no run.output"), "{e}");
+    }
+}

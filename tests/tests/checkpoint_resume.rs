@@ -115,6 +115,18 @@ fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
     for f in ["fluid.ckpt", "membrane.ckpt", "coordinator.json"] {
         assert!(ckpt.join(f).is_file(), "{f} written");
     }
+    // Moved elsewhere, the run is refused with what to do; a link at the old place to the new
+    // one is what that says, and the resume goes through it.
+    let moved = db.path().with_extension("moved");
+    std::fs::rename(db.path(), &moved).unwrap();
+    let e = resume_run(&opts(&moved), Some(400))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("written at") && e.contains(&format!("ln -s {}", moved.display())),
+        "{e}"
+    );
+    std::os::unix::fs::symlink(&moved, db.path()).unwrap();
     let b = resume_run(&opts(db.path()), Some(400)).unwrap();
     assert_eq!(b.steps, 400);
     assert_same_results(&a, &b);
@@ -123,6 +135,8 @@ fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("step 400") || e.contains("step 200"), "{e}");
+    std::fs::remove_file(db.path()).unwrap(); // the link; the TempDir's own removal then finds nothing
+    std::fs::remove_dir_all(&moved).unwrap();
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use hdf5::{Dataset, File, Group};
 use membrane_proc::observables::CapsuleObservables;
 
-use super::results_file::{H5_NAME, SERIES_CHUNK, write_str_attr};
+use super::results_file::{H5_NAME, SERIES_CHUNK, all_datasets, write_str_attr};
 use super::{OutputError, ResultsFile};
 
 /// File name of the capsule XDMF sidecar, next to `results.h5`.
@@ -38,6 +38,25 @@ pub struct CapsuleLayout<'a> {
     pub reference_area: f64,
 }
 
+/// The per-capsule vector series of `/capsules/series` (S × N × 3) and the observable each
+/// records: `centroid` c, the volume centroid (Δx); `velocity` ū, the mean node velocity (Δx per
+/// step); `semi_axes`, the equivalent ellipsoid's, descending (Δx).
+const VECTOR_SERIES: [(&str, VectorOf); 3] = [
+    ("centroid", |o| o.centroid),
+    ("velocity", |o| o.velocity),
+    ("semi_axes", |o| o.semi_axes),
+];
+
+/// The per-capsule scalar series of `/capsules/series` (S × N): `taylor_deformation`
+/// D = (L − B)/(L + B); `inclination` θ (rad); `volume_drift` (V − V₀)/V₀; `area_drift`
+/// (A − A₀)/A₀.
+const SCALAR_SERIES: [(&str, ScalarOf); 4] = [
+    ("taylor_deformation", |o| o.taylor_deformation),
+    ("inclination", |o| o.inclination),
+    ("volume_drift", |o| o.volume_drift),
+    ("area_drift", |o| o.area_drift),
+];
+
 /// The resizable datasets of `/capsules/series`.
 #[derive(Debug)]
 struct SeriesSets {
@@ -45,20 +64,10 @@ struct SeriesSets {
     step: Dataset,
     /// `time` (S, f64): time of each row (lattice time steps).
     time: Dataset,
-    /// `centroid` (S × N × 3): volume centroid c (Δx).
-    centroid: Dataset,
-    /// `velocity` (S × N × 3): mean node velocity ū (Δx per step).
-    velocity: Dataset,
-    /// `semi_axes` (S × N × 3): equivalent-ellipsoid semi-axes, descending (Δx).
-    semi_axes: Dataset,
-    /// `taylor_deformation` (S × N): D = (L − B)/(L + B).
-    taylor_deformation: Dataset,
-    /// `inclination` (S × N): θ (rad).
-    inclination: Dataset,
-    /// `volume_drift` (S × N): (V − V₀)/V₀.
-    volume_drift: Dataset,
-    /// `area_drift` (S × N): (A − A₀)/A₀.
-    area_drift: Dataset,
+    /// The datasets of [`VECTOR_SERIES`], in its order.
+    vectors: [Dataset; 3],
+    /// The datasets of [`SCALAR_SERIES`], in its order.
+    scalars: [Dataset; 4],
 }
 
 /// Writer of the capsule output of one run: meshes and per-capsule observables in
@@ -274,13 +283,8 @@ impl CapsuleOutput {
                 .chunk(SERIES_CHUNK)
                 .create("time")
                 .map_err(err(&path, "creating /capsules/series/time"))?,
-            centroid: new3("centroid")?,
-            velocity: new3("velocity")?,
-            semi_axes: new3("semi_axes")?,
-            taylor_deformation: new1("taylor_deformation")?,
-            inclination: new1("inclination")?,
-            volume_drift: new1("volume_drift")?,
-            area_drift: new1("area_drift")?,
+            vectors: all_datasets(VECTOR_SERIES.map(|(name, _)| new3(name)))?,
+            scalars: all_datasets(SCALAR_SERIES.map(|(name, _)| new1(name)))?,
         };
 
         let output = CapsuleOutput {
@@ -333,13 +337,8 @@ impl CapsuleOutput {
         let series = SeriesSets {
             step: open("step")?,
             time: open("time")?,
-            centroid: open("centroid")?,
-            velocity: open("velocity")?,
-            semi_axes: open("semi_axes")?,
-            taylor_deformation: open("taylor_deformation")?,
-            inclination: open("inclination")?,
-            volume_drift: open("volume_drift")?,
-            area_drift: open("area_drift")?,
+            vectors: all_datasets(VECTOR_SERIES.map(|(name, _)| open(name)))?,
+            scalars: all_datasets(SCALAR_SERIES.map(|(name, _)| open(name)))?,
         };
         let steps = series
             .step
@@ -350,15 +349,10 @@ impl CapsuleOutput {
         for ds in [&series.step, &series.time] {
             ds.resize(rows).map_err(err(&path, what))?;
         }
-        for ds in [&series.centroid, &series.velocity, &series.semi_axes] {
+        for ds in &series.vectors {
             ds.resize((rows, count, 3)).map_err(err(&path, what))?;
         }
-        for ds in [
-            &series.taylor_deformation,
-            &series.inclination,
-            &series.volume_drift,
-            &series.area_drift,
-        ] {
+        for ds in &series.scalars {
             ds.resize((rows, count)).map_err(err(&path, what))?;
         }
         let mesh = group
@@ -574,12 +568,7 @@ impl CapsuleOutput {
         let s = self.records;
         let path = &self.path;
         let sets = &self.series;
-        let vectors: [(&Dataset, &str, VectorOf); 3] = [
-            (&sets.centroid, "centroid", |o| o.centroid),
-            (&sets.velocity, "velocity", |o| o.velocity),
-            (&sets.semi_axes, "semi_axes", |o| o.semi_axes),
-        ];
-        for (ds, name, get) in vectors {
+        for (ds, (name, get)) in sets.vectors.iter().zip(VECTOR_SERIES) {
             for (slot, o) in self.row3.iter_mut().zip(observables) {
                 *slot = get(o);
             }
@@ -594,15 +583,7 @@ impl CapsuleOutput {
                     &format!("appending to /capsules/series/{name}"),
                 ))?;
         }
-        let scalars: [(&Dataset, &str, ScalarOf); 4] = [
-            (&sets.taylor_deformation, "taylor_deformation", |o| {
-                o.taylor_deformation
-            }),
-            (&sets.inclination, "inclination", |o| o.inclination),
-            (&sets.volume_drift, "volume_drift", |o| o.volume_drift),
-            (&sets.area_drift, "area_drift", |o| o.area_drift),
-        ];
-        for (ds, name, get) in scalars {
+        for (ds, (name, get)) in sets.scalars.iter().zip(SCALAR_SERIES) {
             for (slot, o) in self.row1.iter_mut().zip(observables) {
                 *slot = get(o);
             }
@@ -718,14 +699,8 @@ pub fn read_capsule_series(path: &Path) -> Result<CapsuleSeries, OutputError> {
         .and_then(|d| d.read_raw::<u64>())
         .map_err(OutputError::hdf5(path, "reading /capsules/series/step"))?;
     let time = read("time")?;
-    let vectors = ["centroid", "velocity", "semi_axes"].map(|n| (n, read(n)));
-    let scalars = [
-        "taylor_deformation",
-        "inclination",
-        "volume_drift",
-        "area_drift",
-    ]
-    .map(|n| (n, read(n)));
+    let vectors = VECTOR_SERIES.map(|(n, _)| (n, read(n)));
+    let scalars = SCALAR_SERIES.map(|(n, _)| (n, read(n)));
     let mut rows = step.len().min(time.len());
     for (_, v) in &vectors {
         rows = rows.min(v.as_ref().map_or(0, |v| v.len() / (3 * count)));

@@ -18,8 +18,36 @@ use std::path::PathBuf;
 
 use hdf5::{Dataset, File, Group};
 
-use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK};
+use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets};
 use crate::clog::{Blockage, ClogRecord};
+
+/// Element type of a `/clogging` series.
+#[derive(Debug, Clone, Copy)]
+enum Element {
+    F64,
+    U64,
+}
+
+/// The per-record series of `/clogging`, in writing order (`step` last, so that after a
+/// crash it is the shortest).
+const SERIES: [(&str, Element); 6] = [
+    ("time", Element::F64),
+    ("escapees", Element::U64),
+    ("present", Element::U64),
+    ("flow_throughs", Element::F64),
+    ("since_progress", Element::F64),
+    ("step", Element::U64),
+];
+
+/// Position of `step` in [`SERIES`].
+const STEP: usize = 5;
+
+/// One record's value of a series of [`SERIES`].
+#[derive(Debug, Clone, Copy)]
+enum Value {
+    F64(f64),
+    U64(u64),
+}
 
 /// Writer of `/clogging`.
 #[derive(Debug)]
@@ -27,12 +55,8 @@ pub struct ClogOutput {
     file: File,
     path: PathBuf,
     group: Group,
-    step: Dataset,
-    time: Dataset,
-    escapees: Dataset,
-    present: Dataset,
-    flow_throughs: Dataset,
-    since_progress: Dataset,
+    /// The datasets of [`SERIES`], in its order.
+    series: [Dataset; 6],
     escape_step: Dataset,
     escape_time: Dataset,
     rows: usize,
@@ -82,17 +106,16 @@ impl ResultsFile {
                 .and_then(|a| a.as_writer().write_scalar(&v))
                 .map_err(err(&path, &format!("writing /clogging attribute {name}")))?;
         }
-        let series = |name: &str, f: bool| {
-            let b = if f {
-                group.new_dataset::<f64>()
-            } else {
-                group.new_dataset::<u64>()
+        let series = all_datasets(SERIES.map(|(name, element)| {
+            let b = match element {
+                Element::F64 => group.new_dataset::<f64>(),
+                Element::U64 => group.new_dataset::<u64>(),
             };
             b.shape((0..,))
                 .chunk(SERIES_CHUNK)
                 .create(name)
                 .map_err(err(&path, &format!("creating /clogging/{name}")))
-        };
+        }))?;
         let n = layout.capsules;
         let escape_step = group
             .new_dataset::<i64>()
@@ -105,12 +128,7 @@ impl ResultsFile {
             .create("escape_time")
             .map_err(err(&path, "creating /clogging/escape_time"))?;
         let out = ClogOutput {
-            step: series("step", false)?,
-            time: series("time", true)?,
-            escapees: series("escapees", false)?,
-            present: series("present", false)?,
-            flow_throughs: series("flow_throughs", true)?,
-            since_progress: series("since_progress", true)?,
+            series,
             escape_step,
             escape_time,
             group,
@@ -141,20 +159,15 @@ impl ClogOutput {
                 .dataset(name)
                 .map_err(err(&path, &format!("opening /clogging/{name}")))
         };
-        let step = open("step")?;
-        let steps = step
+        let series = all_datasets(SERIES.map(|(name, _)| open(name)))?;
+        let steps = series[STEP]
             .read_raw::<u64>()
             .map_err(err(&path, "reading /clogging/step"))?;
         let rows = steps.iter().take_while(|&&s| s <= keep_until).count();
         let out = ClogOutput {
-            time: open("time")?,
-            escapees: open("escapees")?,
-            present: open("present")?,
-            flow_throughs: open("flow_throughs")?,
-            since_progress: open("since_progress")?,
+            series,
             escape_step: open("escape_step")?,
             escape_time: open("escape_time")?,
-            step,
             group,
             rows,
             blockages_written: vec![Blockage {
@@ -165,14 +178,7 @@ impl ClogOutput {
             file,
             path,
         };
-        for ds in [
-            &out.step,
-            &out.time,
-            &out.escapees,
-            &out.present,
-            &out.flow_throughs,
-            &out.since_progress,
-        ] {
+        for ds in &out.series {
             ds.resize(rows)
                 .map_err(err(&out.path, "truncating /clogging after the checkpoint"))?;
         }
@@ -189,14 +195,21 @@ impl ClogOutput {
     ) -> Result<(), OutputError> {
         let n = self.rows;
         let path = &self.path;
-        let put_f = |ds: &Dataset, name: &str, v: f64| append_row(ds, path, name, n, v);
-        let put_u = |ds: &Dataset, name: &str, v: u64| append_row(ds, path, name, n, v);
-        put_f(&self.time, "time", r.step as f64)?;
-        put_u(&self.escapees, "escapees", r.escapees as u64)?;
-        put_u(&self.present, "present", r.present as u64)?;
-        put_f(&self.flow_throughs, "flow_throughs", r.flow_throughs)?;
-        put_f(&self.since_progress, "since_progress", r.since_progress)?;
-        put_u(&self.step, "step", r.step)?;
+        // In the order of SERIES.
+        let values = [
+            Value::F64(r.step as f64),
+            Value::U64(r.escapees as u64),
+            Value::U64(r.present as u64),
+            Value::F64(r.flow_throughs),
+            Value::F64(r.since_progress),
+            Value::U64(r.step),
+        ];
+        for ((ds, (name, _)), value) in self.series.iter().zip(SERIES).zip(values) {
+            match value {
+                Value::F64(v) => append_row(ds, path, name, n, v)?,
+                Value::U64(v) => append_row(ds, path, name, n, v)?,
+            }
+        }
         self.rows = n + 1;
         self.write_escapes(escape_steps)?;
         if blockages != self.blockages_written.as_slice() {

@@ -519,3 +519,16 @@ pub(crate) fn write_str_attr(
         .and_then(|a| a.as_writer().write_scalar(&value))
         .map_err(OutputError::hdf5(path, &what))
 }
+
+/// The `K` datasets of `sets` as an array, or the first error.
+pub(super) fn all_datasets<const K: usize>(
+    sets: [Result<hdf5::Dataset, OutputError>; K],
+) -> Result<[hdf5::Dataset; K], OutputError> {
+    let mut out = Vec::with_capacity(K);
+    for set in sets {
+        out.push(set?);
+    }
+    Ok(out
+        .try_into()
+        .unwrap_or_else(|_| unreachable!("K results give K datasets")))
+}

@@ -117,6 +117,18 @@ pub enum RunError {
         /// What was missing.
         what: String,
     },
+    /// `clogsim resume` was pointed at a run directory that is not where the run was written.
+    #[error(
+        "{here} holds a run written at {recorded}, which is not this directory: the participants' checkpoints \
+         belong to the scene text with that run.output, so the run resumes only from there — move the directory \
+         back, or link it there (`ln -s {here} {recorded}`) and run `clogsim resume {recorded}`"
+    )]
+    Moved {
+        /// `run.output` recorded in the checkpoint's scene.
+        recorded: String,
+        /// The directory given to `clogsim resume`.
+        here: String,
+    },
 }
 
 /// How to run a scene.
@@ -330,6 +342,7 @@ pub fn resume_run(opts: &RunOptions, steps: Option<u64>) -> Result<RunSummary, R
     .map_err(|e| RunError::Missing {
         what: format!("a valid scene in the checkpoint: {e}"),
     })?;
+    check_not_moved(&scene, &opts.out_dir)?;
     if let Some(n) = steps {
         scene.run.steps = n;
     }
@@ -342,6 +355,23 @@ pub fn resume_run(opts: &RunOptions, steps: Option<u64>) -> Result<RunSummary, R
         });
     }
     run_scene_from(&scene, opts, Some(book))
+}
+
+/// `Err(RunError::Moved)` when the run's recorded `run.output` is not the directory `dir`
+/// (compared after resolving links, so a link at the recorded path to `dir` passes).
+fn check_not_moved(scene: &Scene, dir: &Path) -> Result<(), RunError> {
+    let Some(recorded) = scene.run.output.as_deref() else {
+        return Ok(());
+    };
+    let here = dir.canonicalize().unwrap_or_else(|_| dir.to_path_buf());
+    let same = Path::new(recorded).canonicalize().is_ok_and(|r| r == here);
+    if same {
+        return Ok(());
+    }
+    Err(RunError::Moved {
+        recorded: recorded.to_owned(),
+        here: here.display().to_string(),
+    })
 }
 
 fn run_scene_from(
