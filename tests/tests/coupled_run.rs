@@ -1,6 +1,7 @@
 //! The coupled fluid + membrane run end to end (SPEC.md §4): a force-free capsule in a fluid at
 //! rest stays put and keeps its shape; a capsule in a uniformly accelerating fluid moves exactly
-//! with it; in-process and multi-process runs give bit-identical results.
+//! with it; in-process and multi-process runs give bit-identical results, and so do runs on
+//! different thread counts.
 
 use clogsim_tests::executable;
 use coordinator::output::{read_capsule_series, read_timeseries};
@@ -42,6 +43,15 @@ stall_timeout_s = 20.0
 }
 
 fn run(scene: &Scene, in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary {
+    run_on_threads(scene, in_process, 2, dir)
+}
+
+fn run_on_threads(
+    scene: &Scene,
+    in_process: bool,
+    threads: usize,
+    dir: &std::path::Path,
+) -> coordinator::run::RunSummary {
     // SAFETY: set before any thread of this test reads them; all tests set the same values.
     unsafe {
         std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc"));
@@ -50,7 +60,7 @@ fn run(scene: &Scene, in_process: bool, dir: &std::path::Path) -> coordinator::r
     let opts = RunOptions {
         out_dir: dir.to_path_buf(),
         in_process,
-        threads: 2,
+        threads,
         quiet: true,
         run_on: false,
         ..RunOptions::default()
@@ -183,4 +193,104 @@ stall_timeout_s = 20.0
             .unwrap()
     };
     assert_eq!(meshes(&sa.results), meshes(&sb.results));
+}
+
+#[test]
+fn runs_on_one_and_on_three_threads_are_bit_identical() {
+    // Three capsules through a constriction, two of them side by side 0.6 apart (inside the
+    // repulsion range), on a lattice long enough for the IBM to cut its markers into several
+    // chunks: every parallel sum (spreading, interpolation, membrane forces, repulsion) must
+    // come out the same whatever the thread count, or results would depend on the machine.
+    let text = r#"
+name = "threads"
+[geometry]
+length = 48
+width = 16
+height = 12
+[geometry.constriction]
+start = 26
+length = 8
+width = 10
+[fluid]
+tau = 1.0
+body_force = [0.0, 0.0, 3e-4]
+[capsules]
+count = 3
+radius = 3.0
+mesh_level = 2
+capillary_number = 0.05
+[capsules.placement]
+centres = [[4.7, 5.5, 6.0], [11.3, 5.5, 6.0], [8.0, 5.5, 14.0]]
+[run]
+steps = 240
+status_interval = 40
+mesh_interval = 120
+final_fields = true
+stall_timeout_s = 30.0
+"#;
+    let scene = parse_scene(text, "threads (test)", "threads", &[]).unwrap();
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let s1 = run_on_threads(&scene, true, 1, a.path());
+    let s3 = run_on_threads(&scene, true, 3, b.path());
+    let (c1, c3) = (
+        read_capsule_series(&s1.results).unwrap(),
+        read_capsule_series(&s3.results).unwrap(),
+    );
+    let bits = |rows: &Vec<Vec<[f64; 3]>>| -> Vec<u64> {
+        rows.iter()
+            .flatten()
+            .flatten()
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    assert_eq!(c1.step, c3.step);
+    assert_eq!(bits(&c1.centroid), bits(&c3.centroid), "centroids");
+    assert_eq!(bits(&c1.velocity), bits(&c3.velocity), "velocities");
+    // The pair did interact: its gap is in the health series, and it was inside the range.
+    let f = hdf5::File::open(&s1.results).unwrap();
+    let gaps: Vec<f64> = f
+        .dataset("capsules/health/min_gap")
+        .unwrap()
+        .read_raw()
+        .unwrap();
+    assert!(
+        gaps.iter().any(|&g| g.is_finite() && g < 1.0),
+        "no contact seen: {gaps:?}"
+    );
+    let mesh = |p: &std::path::Path| -> Vec<u64> {
+        let f = hdf5::File::open(p).unwrap();
+        let v: Vec<f64> = f
+            .dataset("capsules/mesh/0000000240")
+            .unwrap()
+            .read_raw()
+            .unwrap();
+        v.iter().map(|x| x.to_bits()).collect()
+    };
+    assert_eq!(mesh(&s1.results), mesh(&s3.results), "meshes at step 240");
+    let (t1, t3) = (
+        read_timeseries(&s1.results).unwrap(),
+        read_timeseries(&s3.results).unwrap(),
+    );
+    for (x, y) in t1.iter().zip(&t3) {
+        assert_eq!(
+            (x.step, x.mass.to_bits(), x.flow_rate.to_bits()),
+            (y.step, y.mass.to_bits(), y.flow_rate.to_bits())
+        );
+    }
+    let velocity = |p: &std::path::Path| -> Vec<u64> {
+        let f = hdf5::File::open(p).unwrap();
+        let g = f.group("fields").unwrap();
+        let last = g.member_names().unwrap().into_iter().max().unwrap();
+        let v: Vec<f64> = g
+            .dataset(&format!("{last}/velocity"))
+            .unwrap()
+            .read_raw()
+            .unwrap();
+        v.iter().map(|x| x.to_bits()).collect()
+    };
+    assert_eq!(
+        velocity(&s1.results),
+        velocity(&s3.results),
+        "final velocity field"
+    );
 }
