@@ -325,9 +325,80 @@ impl ClogWatch {
     }
 }
 
+/// dN/dt over the middle half of the escapes: from the ⌈N/4⌉-th to the ⌈3N/4⌉-th escapee, the
+/// stretch where the paper's N(t) rises linearly (SPEC.md §6), away from the first arrivals and
+/// from the slow tail of capsules held in the entrance corners.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EscapeFlux {
+    /// k₁ = ⌈N/4⌉ (1-based rank of the escapee the stretch starts at).
+    pub from_escapee: usize,
+    /// k₂ = ⌈3N/4⌉.
+    pub to_escapee: usize,
+    /// Escape step of the k₁-th escapee.
+    pub from_step: u64,
+    /// Escape step of the k₂-th escapee.
+    pub to_step: u64,
+    /// (k₂ − k₁) / (t_k₂ − t_k₁), in capsules per 10⁵ time steps.
+    pub capsules_per_1e5_steps: f64,
+    /// T_evac − t_k₂ (time steps), the tail, if the run evacuated.
+    pub tail_steps: Option<u64>,
+}
+
+/// The [`EscapeFlux`] of escape steps `escape_steps` (one per capsule, `None` if it did not
+/// escape) of a run of `n` capsules; `None` while fewer than ⌈3N/4⌉ escaped, for N < 4 (no
+/// middle half), or when both ends share one record (no time between them).
+pub fn middle_half_flux(escape_steps: &[Option<u64>], n: usize) -> Option<EscapeFlux> {
+    if n < 4 {
+        return None;
+    }
+    let mut steps: Vec<u64> = escape_steps.iter().flatten().copied().collect();
+    steps.sort_unstable();
+    let (k1, k2) = (n.div_ceil(4), (3 * n).div_ceil(4));
+    let (&from_step, &to_step) = (steps.get(k1 - 1)?, steps.get(k2 - 1)?);
+    if to_step <= from_step {
+        return None;
+    }
+    let tail_steps = (steps.len() == n).then(|| steps[n - 1] - to_step);
+    Some(EscapeFlux {
+        from_escapee: k1,
+        to_escapee: k2,
+        from_step,
+        to_step,
+        capsules_per_1e5_steps: 1e5 * (k2 - k1) as f64 / (to_step - from_step) as f64,
+        tail_steps,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_middle_half_flux_counts_from_the_quarter_to_the_three_quarter_escapee() {
+        // 8 capsules escaping every 1000 steps from step 1000, the last one late at 20 000.
+        let mut steps: Vec<Option<u64>> = (1..8).map(|k| Some(1000 * k)).collect();
+        steps.push(Some(20_000));
+        steps.swap(0, 5); // order of capsules does not matter
+        let f = middle_half_flux(&steps, 8).expect("6 of 8 escaped");
+        // k1 = 2 (step 2000), k2 = 6 (step 6000): 4 capsules in 4000 steps.
+        assert_eq!((f.from_escapee, f.to_escapee), (2, 6));
+        assert_eq!((f.from_step, f.to_step), (2000, 6000));
+        assert!((f.capsules_per_1e5_steps - 100.0).abs() < 1e-12);
+        assert_eq!(f.tail_steps, Some(14_000));
+        // Not all out: no tail; too few out: nothing; 38 capsules: 10th to 29th.
+        steps[7] = None;
+        assert_eq!(middle_half_flux(&steps, 8).unwrap().tail_steps, None);
+        assert_eq!(middle_half_flux(&steps[..5], 8), None);
+        let many: Vec<Option<u64>> = (1..=38).map(|k| Some(100 * k)).collect();
+        let f = middle_half_flux(&many, 38).unwrap();
+        assert_eq!(
+            (f.from_escapee, f.to_escapee, f.from_step, f.to_step),
+            (10, 29, 1000, 2900)
+        );
+        assert_eq!(middle_half_flux(&many[..3], 3), None);
+        // Both ends in one record: no rate.
+        assert_eq!(middle_half_flux(&[Some(5); 8], 8), None);
+    }
 
     /// A centroid at z (in front of the opening along x).
     fn z(z: f64) -> Option<[f64; 3]> {

@@ -9,6 +9,7 @@ use protocol::scene::{Derived, Scene};
 use serde::Serialize;
 
 use super::{RunError, RunSummary};
+use crate::clog::{EscapeFlux, middle_half_flux};
 use crate::output::OutputError;
 
 /// File name of the summary inside the output directory.
@@ -50,6 +51,8 @@ struct Summary<'a> {
     /// N: capsules at the start.
     n_capsules: Option<usize>,
     escape_steps: Option<Vec<Option<u64>>>,
+    /// dN/dt over the middle half of the escapes (docs/CLOGGING.md), once ⌈3N/4⌉ escaped.
+    escape_flux: Option<EscapeFlux>,
     blockages: Option<Vec<Blockage>>,
     /// τ: flow-through times of the opening over the run.
     flow_throughs: Option<f64>,
@@ -110,6 +113,10 @@ pub fn write_summary(
         n_escaped: clog.map(|c| c.escapees),
         n_capsules: scene.capsules.as_ref().map(|c| c.count),
         escape_steps: clog.map(|c| c.escape_steps.clone()),
+        escape_flux: match (clog, scene.capsules.as_ref()) {
+            (Some(c), Some(caps)) => middle_half_flux(&c.escape_steps, caps.count),
+            _ => None,
+        },
         blockages: clog.map(|c| {
             c.blockages
                 .iter()
