@@ -3,9 +3,12 @@
 //! `read_capsule_series`, with h5py where available (plus the XDMF references checked against
 //! the datasets with Python's xml module), after a crash, and with bad input refused.
 
+mod common;
+
 use std::path::Path;
 use std::process::Stdio;
 
+use common::one_test_at_a_time;
 use coordinator::output::*;
 use coordinator::run::peer::command_without_inherited_descriptors;
 use membrane_proc::icosphere::icosphere;
@@ -109,6 +112,7 @@ fn same(a: f64, b: f64) -> bool {
 
 #[test]
 fn two_capsules_three_steps_read_back() {
+    let _guard = one_test_at_a_time();
     let dir = tempfile::tempdir().expect("tempdir");
     write_test_output(dir.path());
     let m = mesh();
@@ -260,6 +264,7 @@ fn two_capsules_three_steps_read_back() {
 
 #[test]
 fn bad_capsule_input_is_an_error_not_a_panic() {
+    let _guard = one_test_at_a_time();
     let dir = tempfile::tempdir().expect("tempdir");
     let m = mesh();
     let results = ResultsFile::create(dir.path(), "", &[]).expect("create");
@@ -319,6 +324,7 @@ fn bad_capsule_input_is_an_error_not_a_panic() {
 /// Child half: writes two rows and a mesh, then aborts without closing the file.
 #[test]
 fn killed_writer_leaves_readable_capsule_output() {
+    let _guard = one_test_at_a_time();
     if let Some(dir) = std::env::var_os("CLOGSIM_CAPSULE_OUTPUT_CHILD_DIR") {
         let m = mesh();
         let results = ResultsFile::create(Path::new(&dir), "", &[]).expect("create");
@@ -411,6 +417,7 @@ print("h5py capsule check ok")
 
 #[test]
 fn h5py_reads_the_capsule_output() {
+    let _guard = one_test_at_a_time();
     let importable = command_without_inherited_descriptors("python3")
         .args(["-c", "import h5py, numpy"])
         .stdout(Stdio::null())
@@ -446,6 +453,7 @@ fn h5py_reads_the_capsule_output() {
 /// through a hyperslab; a subset that is not increasing is refused.
 #[test]
 fn meshes_after_a_removal_hold_the_remaining_capsules_only() {
+    let _guard = one_test_at_a_time();
     let dir = tempfile::tempdir().expect("tempdir");
     let m = mesh();
     let n = m.nodes.len();

@@ -1,9 +1,12 @@
 //! Integration tests of the results-file writer: results.h5 layout and values read back with the
 //! hdf5 crate (and h5py where available), the XDMF sidecar, and crash safety.
 
+mod common;
+
 use std::path::Path;
 use std::process::Stdio;
 
+use common::one_test_at_a_time;
 use coordinator::output::*;
 use coordinator::run::peer::command_without_inherited_descriptors;
 use hdf5::types::VarLenUnicode;
@@ -83,6 +86,7 @@ fn str_attr(loc: &hdf5::Location, name: &str) -> String {
 
 #[test]
 fn timeseries_fields_attributes_and_sidecar_read_back() {
+    let _guard = one_test_at_a_time();
     let dir = tempfile::tempdir().expect("tempdir");
     let path = write_test_file(dir.path());
 
@@ -190,6 +194,7 @@ fn timeseries_fields_attributes_and_sidecar_read_back() {
 
 #[test]
 fn bad_field_input_is_an_error_not_a_panic() {
+    let _guard = one_test_at_a_time();
     let dir = tempfile::tempdir().expect("tempdir");
     let mut results = ResultsFile::create(dir.path(), SCENE, &[]).expect("create");
     let good = interleaved(1);
@@ -233,6 +238,7 @@ fn bad_field_input_is_an_error_not_a_panic() {
 /// Child half of `killed_writer_leaves_readable_file`: writes, then aborts without closing.
 #[test]
 fn killed_writer_leaves_readable_file() {
+    let _guard = one_test_at_a_time();
     if let Some(dir) = std::env::var_os("CLOGSIM_OUTPUT_H5_CHILD_DIR") {
         let mut results = ResultsFile::create(Path::new(&dir), SCENE, &[]).expect("create");
         for i in 0..3 {
@@ -316,6 +322,7 @@ print("h5py check ok")
 
 #[test]
 fn h5py_reads_the_file() {
+    let _guard = one_test_at_a_time();
     let importable = command_without_inherited_descriptors("python3")
         .args(["-c", "import h5py, numpy"])
         .stdout(Stdio::null())

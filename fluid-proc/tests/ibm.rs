@@ -9,35 +9,42 @@ use fluid_proc::ibm::{
     IbmGrid, IbmWeights, clear_spread, interpolate, interpolate_serial, spread, spread_serial,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// Counts the allocations of the threads that set [`WATCHED`] (the measured pool's workers),
+/// not those of the test harness, which formats and reports other tests meanwhile.
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted in [`ALLOCATIONS`].
+    static WATCHED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count_if_watched() {
+    if WATCHED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_if_watched();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_if_watched();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-/// Tests run one at a time so the allocation count sees only the test that watches it.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// xorshift64* in [0, 1).
 struct Rng(u64);
@@ -117,7 +124,6 @@ fn random_field(n: usize, rng: &mut Rng) -> Vec<f64> {
 
 #[test]
 fn weights_match_cosine_kernel_and_partition_of_unity() {
-    let _serial = serial();
     let mut rng = Rng(0x1234_5678);
     let pos: Vec<[f64; 3]> = interior_markers(&BOX, 2000, &mut rng);
     let mut w = IbmWeights::new(pos.len());
@@ -143,7 +149,6 @@ fn weights_match_cosine_kernel_and_partition_of_unity() {
 
 #[test]
 fn first_moment_is_not_zero_but_bounded() {
-    let _serial = serial();
     // Σ (i − X) φ over the stencil, scanned over frac ∈ [0, 1).
     let g = IbmGrid {
         nx: 16,
@@ -191,7 +196,6 @@ fn total(f: &[f64]) -> f64 {
 
 #[test]
 fn spreading_conserves_force_away_from_walls_and_across_periodic_z() {
-    let _serial = serial();
     let mut rng = Rng(42);
     for g in [CHANNEL, BOX] {
         let mut pos = interior_markers(&g, 3000, &mut rng);
@@ -224,7 +228,6 @@ fn spreading_conserves_force_away_from_walls_and_across_periodic_z() {
 
 #[test]
 fn near_walls_the_dropped_weight_is_lost() {
-    let _serial = serial();
     // Marker at x = 0.3 (between the wall at −½ and node 1): node −1 is dropped.
     let g = CHANNEL;
     let pos = vec![[0.3, 5.5, 7.0], [g.nx as f64 - 1.2, 0.1, 39.9]];
@@ -264,7 +267,6 @@ fn node_coords(g: &IbmGrid, i: usize) -> [f64; 3] {
 
 #[test]
 fn constant_field_is_interpolated_exactly() {
-    let _serial = serial();
     let mut rng = Rng(7);
     for g in [CHANNEL, BOX] {
         let pos = interior_markers(&g, 2000, &mut rng);
@@ -284,7 +286,6 @@ fn constant_field_is_interpolated_exactly() {
 
 #[test]
 fn linear_field_error_is_the_first_moment() {
-    let _serial = serial();
     // u = u₀ + G·x on a wall-bounded box (no wrap); markers with stencils inside.
     let g = IbmGrid {
         nx: 14,
@@ -338,7 +339,6 @@ fn linear_field_error_is_the_first_moment() {
 
 #[test]
 fn spread_and_interpolate_are_adjoint() {
-    let _serial = serial();
     let mut rng = Rng(2024);
     for g in [CHANNEL, BOX] {
         // Markers anywhere, walls included (adjointness holds with dropped nodes too).
@@ -417,7 +417,6 @@ fn naive_spread(g: &IbmGrid, pos: &[[f64; 3]], forces: &[[f64; 3]], f: &mut [Vec
 
 #[test]
 fn parallel_equals_serial_bit_for_bit_for_any_thread_count() {
-    let _serial = serial();
     let mut rng = Rng(5);
     for (g, simd) in [(CHANNEL, true), (BOX, true), (CHANNEL, false), (BOX, false)] {
         let d = [g.nx as f64, g.ny as f64, g.nz as f64];
@@ -491,7 +490,6 @@ fn parallel_equals_serial_bit_for_bit_for_any_thread_count() {
 
 #[test]
 fn small_periodic_z_falls_back_to_serial_and_stays_correct() {
-    let _serial = serial();
     let g = IbmGrid {
         nx: 6,
         ny: 6,
@@ -520,7 +518,6 @@ fn small_periodic_z_falls_back_to_serial_and_stays_correct() {
 
 #[test]
 fn steady_state_step_does_not_allocate() {
-    let _serial = serial();
     let g = CHANNEL;
     let mut rng = Rng(3);
     let pos = interior_markers(&g, 4000, &mut rng);
@@ -533,8 +530,9 @@ fn steady_state_step_does_not_allocate() {
         .num_threads(2)
         .build()
         .expect("pool");
-    // Every worker thread has started (a starting worker allocates its job queue once).
-    pool.broadcast(|_| ());
+    // Every worker thread has started (a starting worker allocates its job queue once) and
+    // counts its allocations from now on.
+    pool.broadcast(|_| WATCHED.with(|w| w.set(true)));
     pool.install(|| {
         let mut w = IbmWeights::new(pos.len());
         let step = |w: &mut IbmWeights, f: &mut [Vec<f64>; 3], out: &mut [[f64; 3]]| {
@@ -558,7 +556,6 @@ fn steady_state_step_does_not_allocate() {
 /// equals serial bit for bit, and both match the naive kernel.
 #[test]
 fn uneven_and_clustered_markers_stay_deterministic() {
-    let _serial = serial();
     let g = IbmGrid {
         nx: 30,
         ny: 14,
@@ -655,7 +652,6 @@ fn uneven_and_clustered_markers_stay_deterministic() {
 
 #[test]
 fn simd_and_portable_arithmetic_agree_to_round_off() {
-    let _serial = serial();
     let mut rng = Rng(8);
     for g in [CHANNEL, BOX] {
         let d = [g.nx as f64, g.ny as f64, g.nz as f64];
@@ -707,7 +703,6 @@ fn simd_and_portable_arithmetic_agree_to_round_off() {
 
 #[test]
 fn empty_stencils_neither_spread_nor_receive() {
-    let _serial = serial();
     let g = CHANNEL;
     let n = g.nodes();
     // A non-finite coordinate, markers entirely beyond a wall (all four x or y stencil nodes
@@ -791,7 +786,6 @@ fn clear_cases(rng: &mut Rng) -> Vec<(IbmGrid, Vec<[f64; 3]>)> {
 
 #[test]
 fn clear_spread_makes_spread_arrays_zero_again() {
-    let _serial = serial();
     let mut rng = Rng(31);
     for (g, pos) in clear_cases(&mut rng) {
         let forces = random_vec3(pos.len(), &mut rng);
@@ -828,7 +822,6 @@ fn clear_spread_makes_spread_arrays_zero_again() {
 
 #[test]
 fn clear_spread_leaves_nodes_away_from_the_markers_alone() {
-    let _serial = serial();
     let mut rng = Rng(32);
     for (g, pos) in clear_cases(&mut rng) {
         // Fewer markers, so that most nodes are away from all of them.

@@ -124,3 +124,14 @@ pub fn python_with(modules: &str, what: &str) -> Option<PathBuf> {
     );
     Some(python)
 }
+
+/// The f64 dataset `name` of an open results file as bit patterns (for bit-for-bit
+/// comparisons); panics naming the dataset if it cannot be read.
+pub fn bits_f64(file: &hdf5::File, name: &str) -> Vec<u64> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<f64>())
+        .unwrap_or_else(|e| panic!("{name}: {e}"))
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}

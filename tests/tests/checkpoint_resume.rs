@@ -2,7 +2,7 @@
 //! that never stopped; Ctrl-C (SIGINT) leaves a valid results file and a checkpoint, says how to
 //! resume, and `clogsim resume` finishes the run.
 
-use clogsim_tests::{executable, two_capsule_channel};
+use clogsim_tests::{bits_f64, executable, two_capsule_channel};
 use coordinator::run::{RunOptions, RunSummary, resume_run, run_scene};
 use hdf5::File;
 use protocol::scene::{Scene, parse_scene};
@@ -40,15 +40,6 @@ fn opts(dir: &std::path::Path) -> RunOptions {
         run_on: true,
         ..RunOptions::default()
     }
-}
-
-fn bits_f64(file: &File, name: &str) -> Vec<u64> {
-    file.dataset(name)
-        .and_then(|d| d.read_raw::<f64>())
-        .unwrap_or_else(|e| panic!("{name}: {e}"))
-        .iter()
-        .map(|v| v.to_bits())
-        .collect()
 }
 
 fn u64s(file: &File, name: &str) -> Vec<u64> {

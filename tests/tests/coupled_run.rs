@@ -3,7 +3,7 @@
 //! with it; in-process and multi-process runs give bit-identical results, and so do runs on
 //! different thread counts.
 
-use clogsim_tests::executable;
+use clogsim_tests::{bits_f64, executable};
 use coordinator::output::{read_capsule_series, read_timeseries};
 use coordinator::run::{RunOptions, run_scene};
 use protocol::scene::{Scene, parse_scene};
@@ -257,16 +257,13 @@ stall_timeout_s = 30.0
         gaps.iter().any(|&g| g.is_finite() && g < 1.0),
         "no contact seen: {gaps:?}"
     );
-    let mesh = |p: &std::path::Path| -> Vec<u64> {
-        let f = hdf5::File::open(p).unwrap();
-        let v: Vec<f64> = f
-            .dataset("capsules/mesh/0000000240")
-            .unwrap()
-            .read_raw()
-            .unwrap();
-        v.iter().map(|x| x.to_bits()).collect()
-    };
-    assert_eq!(mesh(&s1.results), mesh(&s3.results), "meshes at step 240");
+    let f3 = hdf5::File::open(&s3.results).unwrap();
+    let mesh = "capsules/mesh/0000000240";
+    assert_eq!(
+        bits_f64(&f, mesh),
+        bits_f64(&f3, mesh),
+        "meshes at step 240"
+    );
     let (t1, t3) = (
         read_timeseries(&s1.results).unwrap(),
         read_timeseries(&s3.results).unwrap(),
@@ -277,20 +274,11 @@ stall_timeout_s = 30.0
             (y.step, y.mass.to_bits(), y.flow_rate.to_bits())
         );
     }
-    let velocity = |p: &std::path::Path| -> Vec<u64> {
-        let f = hdf5::File::open(p).unwrap();
-        let g = f.group("fields").unwrap();
-        let last = g.member_names().unwrap().into_iter().max().unwrap();
-        let v: Vec<f64> = g
-            .dataset(&format!("{last}/velocity"))
-            .unwrap()
-            .read_raw()
-            .unwrap();
-        v.iter().map(|x| x.to_bits()).collect()
-    };
+    let last = f.group("fields").unwrap().member_names().unwrap();
+    let velocity = format!("fields/{}/velocity", last.iter().max().unwrap());
     assert_eq!(
-        velocity(&s1.results),
-        velocity(&s3.results),
+        bits_f64(&f, &velocity),
+        bits_f64(&f3, &velocity),
         "final velocity field"
     );
 }

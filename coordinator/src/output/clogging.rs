@@ -39,8 +39,8 @@ const SERIES: [(&str, Element); 6] = [
     ("step", Element::U64),
 ];
 
-/// Position of `step` in [`SERIES`].
-const STEP: usize = 5;
+/// Position of `step` in [`SERIES`]: the last.
+const STEP: usize = SERIES.len() - 1;
 
 /// One record's value of a series of [`SERIES`].
 #[derive(Debug, Clone, Copy)]
