@@ -40,8 +40,11 @@ pub struct BendingWorkspace {
     normals: Vec<Vector3<f64>>,
     /// A_mixed,i: mixed Voronoi areas (length²).
     mixed_areas: Vec<f64>,
-    /// Σ_T θ_i,T: sum of the triangle angles at each node (radians).
-    angle_sums: Vec<f64>,
+    /// Π_T (cot θ_i,T + i): product of the complex numbers whose arguments are the triangle
+    /// angles at each node, as (re, im); its argument is Σ_T θ_i,T modulo 2π.
+    corner_products: Vec<[f64; 2]>,
+    /// How often the argument of `corner_products` passed π: Σ_T θ_i,T = arg + 2π·turns.
+    corner_turns: Vec<u32>,
     /// H_i: mean curvature (1/length).
     mean_curvature: Vec<f64>,
     /// K_i: Gaussian curvature (1/length²).
@@ -57,7 +60,8 @@ impl BendingWorkspace {
             mean_curvature_normal: vec![Vector3::zeros(); node_count],
             normals: vec![Vector3::zeros(); node_count],
             mixed_areas: vec![0.0; node_count],
-            angle_sums: vec![0.0; node_count],
+            corner_products: vec![[1.0, 0.0]; node_count],
+            corner_turns: vec![0; node_count],
             mean_curvature: vec![0.0; node_count],
             gaussian_curvature: vec![0.0; node_count],
             laplacian_h: vec![0.0; node_count],
@@ -118,16 +122,13 @@ fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<TriangleCorners> {
         return None;
     }
     let mut cot = [0.0; 3];
-    let mut dot = [0.0; 3];
     for k in 0..3 {
         let u = p[(k + 1) % 3] - p[k];
         let v = p[(k + 2) % 3] - p[k];
-        dot[k] = u.dot(&v);
-        cot[k] = dot[k] / twice_area;
+        cot[k] = u.dot(&v) / twice_area;
     }
     Some(TriangleCorners {
         cot,
-        dot,
         twice_area,
         cross,
     })
@@ -137,23 +138,39 @@ fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<TriangleCorners> {
 struct TriangleCorners {
     /// cot θ_k.
     cot: [f64; 3],
-    /// u·v of the two edges leaving corner k.
-    dot: [f64; 3],
     /// 2A_T = |(p1 − p0) × (p2 − p0)|.
     twice_area: f64,
     /// (p1 − p0) × (p2 − p0).
     cross: Vector3<f64>,
 }
 
-/// Corner cotangents, corner angles (radians) and the normal of the triangle (see
-/// [`corner_cotangents`]). Two angles come from atan2(|u × v|, u·v), the third from the angle sum
-/// π of a flat triangle (one transcendental call fewer per triangle).
+/// Adds the corner angle θ ∈ (0, π) with cot θ = `cot` to a node's angle sum, kept as the
+/// complex product Π (cot θ + i) — arg(cot θ + i) = θ, so the arguments add — and the number of
+/// times its argument passed π. One complex multiplication per corner instead of an atan2: the
+/// angle sums cost a fifth of the membrane's time with two atan2 per triangle.
+///
+/// Each factor has |cot θ + i| = 1/sin θ ≥ 1, so the product cannot underflow (and overflows
+/// only for angles below 10⁻⁴⁵ or so). The argument φ ∈ (−π, π] grows by θ < π per factor, so it
+/// passes π exactly when the imaginary part goes from ≥ 0 to < 0.
 #[inline]
-fn corner_geometry(p: &[Vector3<f64>; 3]) -> Option<([f64; 3], [f64; 3], Vector3<f64>)> {
-    let c = corner_cotangents(p)?;
-    let a0 = c.twice_area.atan2(c.dot[0]);
-    let a1 = c.twice_area.atan2(c.dot[1]);
-    Some((c.cot, [a0, a1, PI - a0 - a1], c.cross))
+fn turn_by_corner(product: &mut [f64; 2], turns: &mut u32, cot: f64) {
+    let [re, im] = *product;
+    let turned = [re * cot - im, re + im * cot];
+    if im >= 0.0 && turned[1] < 0.0 {
+        *turns += 1;
+    }
+    *product = turned;
+}
+
+/// The angle deficit 2π − Σ_T θ_i,T (radians) of a node from its corner product and turns (see
+/// [`turn_by_corner`]): 2π(1 − turns) − arg(product). A nearly flat node (turns = 1) gets its
+/// small deficit as −arg directly, without the cancellation of 2π − Σθ.
+#[inline]
+fn angle_deficit(product: [f64; 2], turns: u32) -> f64 {
+    // `+ 0.0` turns a −0 imaginary part into +0: atan2 then gives +π on the negative real axis,
+    // as `turn_by_corner` counts it (not yet a turn).
+    let argument = (product[1] + 0.0).atan2(product[0]);
+    2.0 * PI * (1.0 - f64::from(turns)) - argument
 }
 
 #[inline]
@@ -175,14 +192,20 @@ fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut
     ws.mean_curvature_normal.fill(Vector3::zeros());
     ws.normals.fill(Vector3::zeros());
     ws.mixed_areas.fill(0.0);
-    ws.angle_sums.fill(0.0);
+    ws.corner_products.fill([1.0, 0.0]);
+    ws.corner_turns.fill(0);
 
     for triangle in triangles {
         let (idx, p) = corners(triangle, positions);
-        let Some((cot, angle, cross)) = corner_geometry(&p) else {
+        let Some(TriangleCorners {
+            cot,
+            twice_area,
+            cross,
+        }) = corner_cotangents(&p)
+        else {
             continue;
         };
-        let area = 0.5 * cross.norm();
+        let area = 0.5 * twice_area;
         let obtuse = (0..3).find(|&k| cot[k] < 0.0);
         for k in 0..3 {
             let (i, j) = ((k + 1) % 3, (k + 2) % 3);
@@ -196,7 +219,11 @@ fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut
                 ws.mixed_areas[idx[j]] += voronoi;
             }
             ws.normals[idx[k]] += cross;
-            ws.angle_sums[idx[k]] += angle[k];
+            turn_by_corner(
+                &mut ws.corner_products[idx[k]],
+                &mut ws.corner_turns[idx[k]],
+                cot[k],
+            );
         }
         if let Some(o) = obtuse {
             for (k, &node) in idx.iter().enumerate() {
@@ -212,7 +239,7 @@ fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut
             ws.normals[i] /= norm;
             ws.mean_curvature_normal[i] /= 2.0 * a;
             ws.mean_curvature[i] = -0.5 * ws.mean_curvature_normal[i].dot(&ws.normals[i]);
-            ws.gaussian_curvature[i] = (2.0 * PI - ws.angle_sums[i]) / a;
+            ws.gaussian_curvature[i] = angle_deficit(ws.corner_products[i], ws.corner_turns[i]) / a;
         } else {
             // A node in no (non-degenerate) triangle carries no curvature.
             ws.normals[i] = Vector3::zeros();

@@ -545,3 +545,57 @@ fn mixed_areas_of_obtuse_and_acute_triangles() {
         }
     }
 }
+
+/// The angle deficit K_i A_i = 2π − Σ_T θ_i,T at the centre of a fan of `n` triangles whose rim
+/// alternates between heights +`h` and −`h` (a pleated disc; a cone for `alternate = false`),
+/// against the angles summed here with acos: from a sharp cone (Σθ → 0) through flat (2π) to a
+/// deep pleat (Σθ → nπ, several turns of the angle sum past 2π).
+#[test]
+fn angle_deficit_of_cones_and_pleats_of_any_depth() {
+    let n = 8;
+    let fan = |h: f64, alternate: bool| {
+        let mut nodes = vec![Vector3::zeros()];
+        for k in 0..n {
+            let a = 2.0 * PI * k as f64 / n as f64;
+            let z = if alternate && k % 2 == 1 { -h } else { h };
+            nodes.push(Vector3::new(a.cos(), a.sin(), z));
+        }
+        let triangles: Vec<[u32; 3]> = (0..n as u32)
+            .map(|k| [0, 1 + k, 1 + (k + 1) % n as u32])
+            .collect();
+        (nodes, triangles)
+    };
+    let mut ws = BendingWorkspace::new(0);
+    let mut seen = (f64::INFINITY, f64::NEG_INFINITY);
+    for (alternate, heights) in [
+        (false, [-300.0, -3.0, -0.3, 0.0, 0.3, 3.0, 300.0]),
+        (true, [0.01, 0.3, 1.0, 3.0, 10.0, 30.0, 300.0]),
+    ] {
+        for h in heights {
+            let (nodes, triangles) = fan(h, alternate);
+            let angle_sum: f64 = triangles
+                .iter()
+                .map(|t| {
+                    let (u, v) = (
+                        nodes[t[1] as usize] - nodes[0],
+                        nodes[t[2] as usize] - nodes[0],
+                    );
+                    (u.dot(&v) / (u.norm() * v.norm())).clamp(-1.0, 1.0).acos()
+                })
+                .sum();
+            let (_, k) = curvatures(&triangles, &nodes, &mut ws);
+            let deficit = k[0] * ws.mixed_areas()[0];
+            let expected = 2.0 * PI - angle_sum;
+            assert!(
+                (deficit - expected).abs() < 1e-9 * (1.0 + expected.abs()),
+                "h = {h}, pleated = {alternate}: deficit {deficit}, Σθ gives {expected}"
+            );
+            seen = (seen.0.min(angle_sum), seen.1.max(angle_sum));
+        }
+    }
+    // The cases cover a sharp cone and a pleat whose angle sum passes 2π more than twice.
+    assert!(
+        seen.0 < 0.1 && seen.1 > 6.0 * PI,
+        "angle sums covered: {seen:?}"
+    );
+}
