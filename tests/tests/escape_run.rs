@@ -4,7 +4,7 @@
 //! node set, the coordinator follows the roster, and an escaped capsule never comes back through
 //! the periodic boundary.
 
-use clogsim_tests::{executable, two_capsule_channel};
+use clogsim_tests::{executable, python_with, two_capsule_channel, workspace};
 use coordinator::output::read_capsule_series;
 use coordinator::run::{RunOptions, RunSummary, run_scene};
 use hdf5::File;
@@ -90,6 +90,7 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
         assert!(series.centroid[row][k][2] >= 30.0);
         assert!(series.centroid[row - 1][k][2] < 30.0);
     }
+    opening_occupancy_agrees(&s.results, &series);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
@@ -165,4 +166,58 @@ fn capsules_reaching_the_outlet_are_removed_and_do_not_come_back() {
     let first = mesh.dataset(&names[0]).unwrap();
     let ids: Vec<u32> = first.attr("capsule_ids").unwrap().read_raw().unwrap();
     assert_eq!(ids, [0, 1]);
+}
+
+/// `scripts/opening_occupancy.py` (h5py) on a results file counts the capsules in the opening
+/// (z ∈ [20, 30) here) and abreast in its first diameter (z ∈ [20, 26)) as the series read here
+/// does; skipped without h5py.
+fn opening_occupancy_agrees(
+    results: &std::path::Path,
+    series: &coordinator::output::CapsuleSeries,
+) {
+    let Some(python) = python_with("h5py, numpy", "the opening-occupancy script") else {
+        return;
+    };
+    let out = std::process::Command::new(python)
+        .arg(workspace().join("scripts/opening_occupancy.py"))
+        .arg(results)
+        .args(["--start", "20", "--diameter", "6", "--json"])
+        .output()
+        .expect("run opening_occupancy.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let figures: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let count = |lo: f64, hi: f64| -> Vec<u64> {
+        series
+            .centroid
+            .iter()
+            .map(|row| row.iter().filter(|c| c[2] >= lo && c[2] < hi).count() as u64)
+            .collect()
+    };
+    for (key, counts) in [
+        ("in_opening", count(20.0, 30.0)),
+        ("abreast", count(20.0, 26.0)),
+    ] {
+        let whole = &figures[key]["whole"];
+        assert_eq!(whole["records"], series.step.len() as u64, "{key}");
+        assert_eq!(whole["max"], *counts.iter().max().unwrap(), "{key}");
+        let histogram_total: u64 = whole["histogram"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(histogram_total, series.step.len() as u64, "{key}");
+        let ones = counts.iter().filter(|&&c| c == 1).count() as u64;
+        assert_eq!(whole["histogram"]["1"].as_u64().unwrap_or(0), ones, "{key}");
+    }
+    assert!(
+        figures["in_opening"]["whole"]["max"].as_u64().unwrap() >= 1,
+        "a capsule passed the opening"
+    );
+    assert_eq!(figures["escaped"], 2);
+    assert_eq!(figures["waiting"].as_array().map(Vec::len), Some(0));
 }
