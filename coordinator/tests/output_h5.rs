@@ -348,3 +348,34 @@ fn h5py_reads_the_file() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `ResultsFile::reopen` (resume from a checkpoint) forgets a `first_overlap_step` of a step after
+/// the checkpoint — that part is computed again — and keeps one at or before it.
+#[test]
+fn reopen_forgets_an_overlap_after_the_checkpoint() {
+    let _guard = one_test_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_test_file(dir.path());
+    let overlap = |dir: &Path| -> Option<String> {
+        let file = hdf5::File::open(dir.join("results.h5")).expect("open");
+        let names = file.attr_names().expect("attribute names");
+        names
+            .iter()
+            .any(|n| n == "first_overlap_step")
+            .then(|| str_attr(&file, "first_overlap_step"))
+    };
+    for (set, keep_until, kept) in [(150, 200, true), (200, 200, true), (250, 200, false)] {
+        let mut results = ResultsFile::reopen(dir.path(), 1_000).expect("reopen");
+        results
+            .set_attribute("first_overlap_step", &set.to_string())
+            .expect("set");
+        drop(results);
+        let results = ResultsFile::reopen(dir.path(), keep_until).expect("reopen");
+        drop(results);
+        assert_eq!(
+            overlap(dir.path()),
+            kept.then(|| set.to_string()),
+            "overlap at {set}, resumed from {keep_until}"
+        );
+    }
+}

@@ -192,12 +192,14 @@ impl ResultsFile {
 
     /// Reopens `DIR/results.h5` of an interrupted run to continue it from step `keep_until`
     /// (`clogsim resume`): every `/timeseries` row of a later step and every field snapshot of a
-    /// later step is removed (they were written after the checkpoint the run resumes from), the
-    /// sidecar is rewritten, and appending goes on from there.
+    /// later step is removed (they were written after the checkpoint the run resumes from), as is
+    /// a `first_overlap_step` attribute of a later step, the sidecar is rewritten, and appending
+    /// goes on from there.
     pub fn reopen(dir: &Path, keep_until: u64) -> Result<ResultsFile, OutputError> {
         let path = dir.join(H5_NAME);
         let err = OutputError::hdf5;
         let file = File::open_rw(&path).map_err(err(&path, "opening for resuming"))?;
+        forget_overlap_after(&file, &path, keep_until)?;
         let ts = file
             .group("timeseries")
             .map_err(err(&path, "opening /timeseries"))?;
@@ -531,4 +533,39 @@ pub(super) fn all_datasets<const K: usize>(
     Ok(out
         .try_into()
         .unwrap_or_else(|_| unreachable!("K results give K datasets")))
+}
+
+/// Removes the root attribute `first_overlap_step` when it names a step after `keep_until`: that
+/// overlap lies in the part of the run a resume computes again (runs are deterministic, so the
+/// resumed run sets it again when it gets there, unless it stops earlier).
+fn forget_overlap_after(file: &File, path: &Path, keep_until: u64) -> Result<(), OutputError> {
+    const NAME: &str = "first_overlap_step";
+    let names = file
+        .attr_names()
+        .map_err(OutputError::hdf5(path, "listing the root attributes"))?;
+    if !names.iter().any(|n| n == NAME) {
+        return Ok(());
+    }
+    let value = file
+        .attr(NAME)
+        .and_then(|a| a.read_scalar::<VarLenUnicode>())
+        .map_err(OutputError::hdf5(
+            path,
+            "reading the attribute first_overlap_step",
+        ))?;
+    let step = value.as_str().parse::<u64>().ok();
+    if step.is_none() {
+        tracing::warn!(
+            file = %path.display(),
+            value = value.as_str(),
+            "first_overlap_step is not a step number; removed (the resumed run sets it again at its next overlap)"
+        );
+    }
+    if step.is_none_or(|step| step > keep_until) {
+        file.delete_attr(NAME).map_err(OutputError::hdf5(
+            path,
+            "removing the attribute first_overlap_step",
+        ))?;
+    }
+    Ok(())
 }
