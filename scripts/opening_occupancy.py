@@ -8,7 +8,9 @@ lies inside the opening (z_start <= z_c < z_exit, the constriction's extent alon
 prints how often 0, 1, 2, ... capsules were in it over the linear stage (first to the ceil(3N/4)-th
 escape) and over the whole run, the largest count seen, and where the capsules not yet escaped are
 at the last record. "Abreast" counts the capsules in the first diameter of the opening
-(z_start <= z_c < z_start + d): how many enter side by side.
+(z_start <= z_c < z_start + d): how many enter side by side. Last, the Taylor deformation
+(L − B)/(L + B) and the streamwise speed u_z of the capsules upstream of the opening, inside it
+and downstream of its exit (mean, 95th percentile and largest over all records and capsules).
 
     python3 scripts/opening_occupancy.py RESULTS.h5 [--start 100] [--exit 150] [--diameter 8] [--json]
 
@@ -45,6 +47,8 @@ def main() -> int:
         steps = f["capsules/series/step"][:]
         centroid = f["capsules/series/centroid"][:]  # records x capsules x 3, NaN once removed
         escape_step = f["clogging/escape_step"][:]
+        deformation = f["capsules/series/taylor_deformation"][:]  # records x capsules
+        speed = f["capsules/series/velocity"][:, :, 2]
     n = centroid.shape[1]
     z = centroid[:, :, 2]
     with np.errstate(invalid="ignore"):
@@ -75,6 +79,20 @@ def main() -> int:
                 "max": int(c.max()) if len(c) else None,
                 "histogram": {str(int(v)): int(k) for v, k in zip(values, freq)},
             }
+    figures["regions"] = {}
+    with np.errstate(invalid="ignore"):
+        regions = [("upstream", z < args.start), ("opening", inside), ("downstream", z >= exit_z)]
+    for name, mask in regions:
+        d, u = deformation[mask], speed[mask]
+        keep = np.isfinite(d) & np.isfinite(u)
+        d, u = d[keep], u[keep]
+        figures["regions"][name] = {
+            "samples": int(len(d)),
+            "taylor_mean": float(d.mean()) if len(d) else None,
+            "taylor_p95": float(np.percentile(d, 95)) if len(d) else None,
+            "taylor_max": float(d.max()) if len(d) else None,
+            "speed_z_mean": float(u.mean()) if len(u) else None,
+        }
     last = centroid[-1]
     for i in range(n):
         if escape_step[i] < 0:
@@ -92,6 +110,11 @@ def main() -> int:
                 continue
             parts = "  ".join(f"{v}: {100.0 * k / h['records']:5.1f} %" for v, k in h["histogram"].items())
             print(f"  {label:<34} records {h['records']:5d}  mean {h['mean']:4.2f}  max {h['max']}   {parts}")
+    print(" Taylor deformation and streamwise speed (all records and capsules):")
+    for name, r in figures["regions"].items():
+        if r["samples"]:
+            print(f"  {name:<11} samples {r['samples']:6d}  D mean {r['taylor_mean']:.3f}  p95 {r['taylor_p95']:.3f}"
+                  f"  max {r['taylor_max']:.3f}   u_z mean {r['speed_z_mean']:.2e} per step")
     if figures["waiting"]:
         print(f"  not escaped at step {steps[-1]}: " + ", ".join(
             f"#{w['capsule']} (x {w['centroid'][0]:.1f}, y {w['centroid'][1]:.1f}, z {w['centroid'][2]:.1f})"

@@ -220,4 +220,15 @@ fn opening_occupancy_agrees(
     );
     assert_eq!(figures["escaped"], 2);
     assert_eq!(figures["waiting"].as_array().map(Vec::len), Some(0));
+    // The deformation and speed of the opening are sampled where the occupancy counts.
+    let in_opening: u64 = count(20.0, 30.0).iter().sum();
+    assert_eq!(figures["regions"]["opening"]["samples"], in_opening);
+    let d_max = figures["regions"]["opening"]["taylor_max"]
+        .as_f64()
+        .unwrap();
+    assert!((0.0..1.0).contains(&d_max), "Taylor deformation {d_max}");
+    let u = figures["regions"]["opening"]["speed_z_mean"]
+        .as_f64()
+        .unwrap();
+    assert!(u > 0.0, "capsules move downstream in the opening: {u}");
 }
