@@ -12,3 +12,8 @@ pub mod output;
 pub mod plot;
 pub mod report;
 pub mod run;
+
+/// The git commit (full hash) HEAD named when this coordinator was built, or "unknown" when it
+/// was built outside a git work tree; uncommitted changes are not detected. Recorded in
+/// `results.h5` (root attribute `source_commit`) and `summary.json` (`versions.source_commit`).
+pub const SOURCE_COMMIT: &str = env!("CLOGSIM_SOURCE_COMMIT");

@@ -121,6 +121,7 @@ fn timeseries_fields_attributes_and_sidecar_read_back() {
         str_attr(&file, "clogsim_version"),
         env!("CARGO_PKG_VERSION")
     );
+    assert_eq!(str_attr(&file, "source_commit"), coordinator::SOURCE_COMMIT);
     assert_eq!(
         str_attr(&file, "protocol_version"),
         protocol::messages::PROTOCOL_VERSION.to_string()
@@ -378,4 +379,59 @@ fn reopen_forgets_an_overlap_after_the_checkpoint() {
             "overlap at {set}, resumed from {keep_until}"
         );
     }
+}
+
+/// `SOURCE_COMMIT` is the commit of this work tree when it is a git checkout (the test is built
+/// after the build script last ran, which reruns whenever HEAD moves), else "unknown".
+#[test]
+fn source_commit_is_the_checkout_s_head() {
+    let _guard = one_test_at_a_time(); // it starts git
+    let head = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned());
+    match head {
+        Some(head) => assert_eq!(coordinator::SOURCE_COMMIT, head),
+        None => assert_eq!(coordinator::SOURCE_COMMIT, "unknown"),
+    }
+}
+
+/// A results file locked for a moment by another process (`flock`, as HDF5 locks it) is opened
+/// once the lock goes; one locked for longer than the two seconds of patience is an error that
+/// says so. Skipped where util-linux's `flock` is missing.
+#[test]
+fn a_lock_held_for_a_moment_is_waited_out() {
+    let _guard = one_test_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = write_test_file(dir.path());
+    let hold = |seconds: &str| {
+        let child = command_without_inherited_descriptors("flock")
+            .arg("--exclusive")
+            .arg(&path)
+            .args(["sleep", seconds])
+            .spawn();
+        // Give flock time to take the lock.
+        std::thread::sleep(std::time::Duration::from_millis(150));
+        child
+    };
+    let Ok(mut short) = hold("0.5") else {
+        println!("skipping: flock not found");
+        return;
+    };
+    let started = std::time::Instant::now();
+    let file = open_for_reading(&path).expect("opened once the lock went");
+    assert!(
+        started.elapsed() > std::time::Duration::from_millis(200),
+        "the lock was held"
+    );
+    drop(file);
+    short.wait().expect("flock");
+
+    let mut long = hold("3").expect("flock");
+    let err = open_for_reading(&path).expect_err("locked past the patience");
+    assert!(err.to_string().contains("unable to lock file"), "{err}");
+    long.wait().expect("flock");
 }

@@ -50,8 +50,8 @@ fn u64s(file: &File, name: &str) -> Vec<u64> {
 
 fn assert_same_results(a: &RunSummary, b: &RunSummary) {
     let (fa, fb) = (
-        File::open(&a.results).unwrap(),
-        File::open(&b.results).unwrap(),
+        coordinator::output::open_for_reading(&a.results).unwrap(),
+        coordinator::output::open_for_reading(&b.results).unwrap(),
     );
     for name in [
         "timeseries/step",
@@ -204,7 +204,7 @@ fn ctrl_c_leaves_a_checkpoint_and_resume_finishes_the_run() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["run_state"], "interrupted");
     let stopped = summary["steps"].as_u64().unwrap();
-    let f = File::open(&results).unwrap();
+    let f = coordinator::output::open_for_reading(&results).unwrap();
     assert_eq!(u64s(&f, "timeseries/step").last(), Some(&stopped));
     drop(f);
     // Resume to a little further and finish.

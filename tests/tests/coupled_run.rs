@@ -186,7 +186,7 @@ stall_timeout_s = 20.0
         );
     }
     let meshes = |p: &std::path::Path| -> Vec<f64> {
-        let f = hdf5::File::open(p).unwrap();
+        let f = coordinator::output::open_for_reading(p).unwrap();
         f.dataset("capsules/mesh/0000000300")
             .unwrap()
             .read_raw()
@@ -247,7 +247,7 @@ stall_timeout_s = 30.0
     assert_eq!(bits(&c1.centroid), bits(&c3.centroid), "centroids");
     assert_eq!(bits(&c1.velocity), bits(&c3.velocity), "velocities");
     // The pair did interact: its gap is in the health series, and it was inside the range.
-    let f = hdf5::File::open(&s1.results).unwrap();
+    let f = coordinator::output::open_for_reading(&s1.results).unwrap();
     let gaps: Vec<f64> = f
         .dataset("capsules/health/min_gap")
         .unwrap()
@@ -257,7 +257,7 @@ stall_timeout_s = 30.0
         gaps.iter().any(|&g| g.is_finite() && g < 1.0),
         "no contact seen: {gaps:?}"
     );
-    let f3 = hdf5::File::open(&s3.results).unwrap();
+    let f3 = coordinator::output::open_for_reading(&s3.results).unwrap();
     let mesh = "capsules/mesh/0000000240";
     assert_eq!(
         bits_f64(&f, mesh),

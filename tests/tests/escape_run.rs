@@ -72,7 +72,7 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     let (e0, e1) = (clog.escape_steps[0].unwrap(), clog.escape_steps[1].unwrap());
     assert!(e1 < e0, "escape steps {e0} {e1}");
 
-    let file = File::open(&s.results).unwrap();
+    let file = coordinator::output::open_for_reading(&s.results).unwrap();
     let escapees = read_u64(&file, "clogging/escapees");
     let steps = read_u64(&file, "clogging/step");
     assert_eq!(escapees.len(), steps.len());
@@ -128,6 +128,10 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     let closest = gap.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(closest > 0.0, "closest gap {closest}");
     assert_eq!(h.min_gap, closest.is_finite().then_some(closest));
+    assert_eq!(
+        summary["versions"]["source_commit"],
+        coordinator::SOURCE_COMMIT
+    );
     let parts = summary["versions"]["participants"].as_array().unwrap();
     assert!(parts[0].as_str().unwrap().starts_with("fluid-proc "));
     assert!(parts[1].as_str().unwrap().starts_with("membrane-proc "));
@@ -139,7 +143,7 @@ fn capsules_reaching_the_outlet_are_removed_and_do_not_come_back() {
     let steps = 6_000;
     let s = run(&channel(steps), true, dir.path());
     assert_eq!(s.steps, steps, "--run-on runs to the step limit");
-    let file = File::open(&s.results).unwrap();
+    let file = coordinator::output::open_for_reading(&s.results).unwrap();
     let present = read_u64(&file, "clogging/present");
     assert_eq!(present[0], 2);
     assert_eq!(

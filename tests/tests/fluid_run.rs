@@ -32,7 +32,7 @@ fn check_output(summary: &coordinator::run::RunSummary) {
         series[2].flow_rate > series[0].flow_rate && series[0].flow_rate > 0.0,
         "the flow accelerates from rest"
     );
-    let file = hdf5::File::open(&summary.results).unwrap();
+    let file = coordinator::output::open_for_reading(&summary.results).unwrap();
     let v = file.dataset("fields/step_0000000300/velocity").unwrap();
     assert_eq!(v.shape(), vec![4, 6, 8, 3]);
     let uz: Vec<f64> = v.read_raw().unwrap();

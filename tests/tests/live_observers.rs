@@ -216,7 +216,7 @@ fn refused_membrane(tag: &str, version: u32, message: &str) -> String {
         Err(e) => e.to_string(),
     };
     let results = dir.path().join("results.h5");
-    let state = hdf5::File::open(&results)
+    let state = coordinator::output::open_for_reading(&results)
         .and_then(|f| f.attr("run_state"))
         .and_then(|a| a.read_scalar::<hdf5::types::VarLenUnicode>())
         .unwrap();

@@ -156,7 +156,7 @@ fn check_file_intact(dir: &std::path::Path) {
         !series.is_empty(),
         "records written before the failure must survive"
     );
-    let file = hdf5::File::open(&path).unwrap();
+    let file = coordinator::output::open_for_reading(&path).unwrap();
     let state: hdf5::types::VarLenUnicode = file.attr("run_state").unwrap().read_scalar().unwrap();
     assert!(state.as_str().starts_with("failed"), "{}", state.as_str());
     assert!(

@@ -103,7 +103,8 @@ fn the_python_participant_carries_a_capsule_downstream() {
         ],
     );
     let results = dir.path().join("results.h5");
-    let file = File::open(&results).unwrap_or_else(|e| panic!("{}: {e}", results.display()));
+    let file = coordinator::output::open_for_reading(&results)
+        .unwrap_or_else(|e| panic!("{}: {e}", results.display()));
     let state = attr(&file, "run_state");
     assert!(state.starts_with("completed"), "run_state {state:?}");
     let participants = attr(&file, "participants");
@@ -195,8 +196,8 @@ fn a_resumed_python_run_matches_one_never_stopped() {
     );
 
     let (fa, fb) = (
-        File::open(straight.path().join("results.h5")).unwrap(),
-        File::open(split.path().join("results.h5")).unwrap(),
+        coordinator::output::open_for_reading(straight.path().join("results.h5")).unwrap(),
+        coordinator::output::open_for_reading(split.path().join("results.h5")).unwrap(),
     );
     assert!(attr(&fb, "run_state").starts_with("completed"));
     for step in ["0000000200", "0000000300"] {

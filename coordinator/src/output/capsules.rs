@@ -676,7 +676,8 @@ pub struct CapsuleSeries {
 /// If the datasets differ in length (a run killed during an append), the rows all of them hold
 /// are returned.
 pub fn read_capsule_series(path: &Path) -> Result<CapsuleSeries, OutputError> {
-    let file = File::open(path).map_err(OutputError::hdf5(path, "opening for reading"))?;
+    let file =
+        super::open_for_reading(path).map_err(OutputError::hdf5(path, "opening for reading"))?;
     let count: u64 = file
         .group("capsules")
         .and_then(|g| g.attr("count"))

@@ -4,6 +4,7 @@
 mod capsules;
 mod clogging;
 mod health;
+mod open_file;
 mod results_file;
 mod xdmf;
 
@@ -12,5 +13,6 @@ pub use capsules::{
 };
 pub use clogging::{ClogLayout, ClogOutput};
 pub use health::HealthOutput;
+pub use open_file::{open_for_reading, open_for_writing};
 pub use results_file::{OutputError, ResultsFile, StatusRecord, read_timeseries};
 pub use xdmf::write_xdmf;

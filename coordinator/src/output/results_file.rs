@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use hdf5::types::VarLenUnicode;
 use hdf5::{Dataset, File, Group, Location};
 
+use super::open_file::{open_for_reading, open_for_writing};
 use super::xdmf::write_xdmf;
 
 /// File name of the HDF5 results file inside the output directory.
@@ -135,9 +136,9 @@ pub struct ResultsFile {
 
 impl ResultsFile {
     /// Creates DIR/results.h5 (truncating), with root attributes: "scene" (the effective scene TOML text, variable-length UTF-8 string),
-    /// "clogsim_version", "protocol_version", and any extra (name, value) string attributes given; groups "/timeseries" and "/fields".
+    /// "clogsim_version", "source_commit", "protocol_version", and any extra (name, value) string attributes given; groups "/timeseries" and "/fields".
     ///
-    /// The versions are stored as strings too (the crate version, and
+    /// The versions are stored as strings too (the crate version, [`crate::SOURCE_COMMIT`], and
     /// [`protocol::messages::PROTOCOL_VERSION`] in decimal). An extra attribute named like an earlier
     /// one replaces it. DIR is created if missing.
     pub fn create(
@@ -153,6 +154,7 @@ impl ResultsFile {
         let versions = [
             ("scene", scene_toml.to_owned()),
             ("clogsim_version", env!("CARGO_PKG_VERSION").to_owned()),
+            ("source_commit", crate::SOURCE_COMMIT.to_owned()),
             (
                 "protocol_version",
                 protocol::messages::PROTOCOL_VERSION.to_string(),
@@ -198,7 +200,7 @@ impl ResultsFile {
     pub fn reopen(dir: &Path, keep_until: u64) -> Result<ResultsFile, OutputError> {
         let path = dir.join(H5_NAME);
         let err = OutputError::hdf5;
-        let file = File::open_rw(&path).map_err(err(&path, "opening for resuming"))?;
+        let file = open_for_writing(&path).map_err(err(&path, "opening for resuming"))?;
         forget_overlap_after(&file, &path, keep_until)?;
         let ts = file
             .group("timeseries")
@@ -426,7 +428,7 @@ impl ResultsFile {
 /// If the five datasets differ in length (a run killed between two of their writes), the records
 /// all of them hold are returned.
 pub fn read_timeseries(path: &Path) -> Result<Vec<StatusRecord>, OutputError> {
-    let file = File::open(path).map_err(OutputError::hdf5(path, "opening for reading"))?;
+    let file = open_for_reading(path).map_err(OutputError::hdf5(path, "opening for reading"))?;
     let read_u64 = |name: &str| {
         file.dataset(name)
             .and_then(|d| d.read_raw::<u64>())

@@ -189,7 +189,7 @@ fn read_f64(file: &File, name: &str) -> Vec<f64> {
 
 /// Health figures and the NaN check from a case's results file.
 fn inspect(results: &Path) -> (f64, f64, f64, f64, u64, bool) {
-    let Ok(file) = File::open(results) else {
+    let Ok(file) = crate::output::open_for_reading(results) else {
         return (f64::NAN, f64::NAN, f64::NAN, f64::NAN, 0, false);
     };
     let max = |v: Vec<f64>| v.into_iter().fold(0.0, f64::max);
@@ -286,7 +286,7 @@ pub fn stability_report(
 
 /// The last value of u64 dataset `name` of results file `results` (0 if none).
 fn read_u64_last(results: &Path, name: &str) -> u64 {
-    File::open(results).map_or(0, |f| last_u64(&f, name))
+    crate::output::open_for_reading(results).map_or(0, |f| last_u64(&f, name))
 }
 
 /// The last value of u64 dataset `name` (0 if absent or empty).

@@ -18,6 +18,8 @@ pub const SUMMARY_NAME: &str = "summary.json";
 #[derive(Serialize)]
 struct Versions<'a> {
     clogsim: &'a str,
+    /// The git commit the coordinator was built from ([`crate::SOURCE_COMMIT`]).
+    source_commit: &'a str,
     protocol: u32,
     iceoryx2: &'a str,
     /// As each participant announced itself in `hello`.
@@ -141,6 +143,7 @@ pub fn write_summary(
         results: dir.join("results.h5").display().to_string(),
         versions: Versions {
             clogsim: env!("CARGO_PKG_VERSION"),
+            source_commit: crate::SOURCE_COMMIT,
             protocol: PROTOCOL_VERSION,
             iceoryx2: ICEORYX2_VERSION,
             participants,
