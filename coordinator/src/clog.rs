@@ -12,9 +12,12 @@
 //!   flowed through it. A clogged opening still lets fluid through (between and around the
 //!   capsules of the arch), but less: the criterion then waits longer in steps, which is the
 //!   point — it asks that the capsules stayed put while fluid kept flowing past them.
-//! - **Progress**: a record at which some capsule escaped, or some capsule upstream of the exit
-//!   advanced its centroid by at least `progress`·d along z since the last progress record
-//!   (every reference position is reset at each progress record).
+//! - **Progress**: a record at which some capsule escaped, or some *watched* capsule advanced
+//!   its centroid by at least `progress`·d along z since the last progress record (every
+//!   reference position is reset at each progress record). Watched (`run.clog.watch`): by
+//!   default the capsules in front of the opening — centroid z in the entrance zone
+//!   [L_in − `entrance_depth`·d, z_exit), any x — or, while that zone is empty, every capsule
+//!   upstream of the exit; with `watch = "upstream"` always every capsule upstream of the exit.
 //! - **Blockages**: a stretch without progress that lasts at least `blockage` t_c is a
 //!   blockage; if progress comes back it is recorded as **transient** (start, end). If it lasts
 //!   `window` t_c the run is decided **clogged**, at that record. The run is decided
@@ -22,7 +25,7 @@
 //!
 //! Time is in lattice time steps, lengths in lattice spacings.
 
-use protocol::scene::{ClogCriterion, Derived, Scene};
+use protocol::scene::{ClogCriterion, ClogWatched, Derived, Scene};
 use serde::{Deserialize, Serialize};
 
 /// The state of a run as far as clogging goes.
@@ -80,6 +83,11 @@ pub struct ClogWatch {
     exit_z: f64,
     /// x range [x_lo, x_hi] of the opening and z range [z_lo, z_exit) of "in front of it".
     front: [f64; 3],
+    /// Upstream end z of the entrance zone [z, z_exit) whose capsules are watched for progress
+    /// (`watch = "entrance"`): L_in − `entrance_depth`·d. `None` in a watch made without the
+    /// scene's geometry (every capsule upstream of the exit is then in the zone).
+    #[serde(default)]
+    entrance_z: Option<f64>,
     opening_volume: f64,
     criterion: ClogCriterion,
     diameter: f64,
@@ -136,6 +144,7 @@ impl ClogWatch {
             (w + open) / 2.0 - 0.5,
             k.start as f64 - 3.0 * caps.radius,
         ];
+        watch.entrance_z = Some(k.start as f64 - scene.run.clog.entrance_depth * 2.0 * caps.radius);
         Some(watch)
     }
 
@@ -151,6 +160,7 @@ impl ClogWatch {
         ClogWatch {
             exit_z,
             front: [f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
+            entrance_z: None,
             opening_volume,
             criterion,
             diameter,
@@ -191,13 +201,14 @@ impl ClogWatch {
         self.started = true;
         let mut progress = false;
         let threshold = self.criterion.progress * self.diameter;
+        let watch_from = self.watched_from(&centroids);
         for (k, c) in centroids.iter().enumerate().take(self.escape_step.len()) {
             if self.escape_step[k].is_some() {
                 continue;
             }
             match c {
                 Some(z) if *z < self.exit_z => {
-                    if !first && *z - self.reference_z[k] >= threshold {
+                    if !first && *z >= watch_from && *z - self.reference_z[k] >= threshold {
                         progress = true;
                     }
                 }
@@ -255,12 +266,17 @@ impl ClogWatch {
                 } else {
                     "no capsule in front of the opening: the ones left are held elsewhere (e.g. in the corners of the entrance) while the opening is free".into()
                 };
+                let watched = if watch_from > f64::NEG_INFINITY {
+                    format!("in front of the opening (z ≥ {watch_from:.1})")
+                } else {
+                    "upstream of the exit".into()
+                };
                 self.decision = Some(Decision {
                     state: ClogState::Clogged,
                     step,
                     in_front,
                     reason: format!(
-                        "no escapee and no capsule upstream of the exit advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}; {plug}",
+                        "no escapee and no capsule {watched} advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}; {plug}",
                         self.criterion.progress,
                         self.criterion.window,
                         self.last_progress_step,
@@ -276,6 +292,41 @@ impl ClogWatch {
             flow_throughs: self.flow_throughs,
             since_progress: since,
         }
+    }
+
+    /// The lowest centroid z of a watched capsule at this record (`centroids`: z per capsule,
+    /// `None` if no longer simulated): the entrance zone's upstream end while some capsule not
+    /// yet escaped lies in the zone (`watch = "entrance"`), else −∞ (every capsule upstream of
+    /// the exit).
+    fn watched_from(&self, centroids: &[Option<f64>]) -> f64 {
+        let Some(entrance_z) = self.entrance_z else {
+            return f64::NEG_INFINITY;
+        };
+        let zone = entrance_z..self.exit_z;
+        let occupied = || {
+            centroids
+                .iter()
+                .zip(&self.escape_step)
+                .any(|(c, e)| e.is_none() && c.is_some_and(|z| zone.contains(&z)))
+        };
+        match self.criterion.watch {
+            ClogWatched::Entrance if occupied() => entrance_z,
+            _ => f64::NEG_INFINITY,
+        }
+    }
+
+    /// Takes over the progress of `saved` (a watch of the same scene written to a checkpoint):
+    /// escapes, references, clock, blockages and decision. The criterion and geometry stay
+    /// those of `self`, built from the scene, so a watch saved by an older clogsim (which may
+    /// lack fields) resumes with the criterion the scene asks for now.
+    pub fn restore_progress(&mut self, saved: &ClogWatch) {
+        let fresh = std::mem::replace(self, saved.clone());
+        self.exit_z = fresh.exit_z;
+        self.front = fresh.front;
+        self.entrance_z = fresh.entrance_z;
+        self.opening_volume = fresh.opening_volume;
+        self.criterion = fresh.criterion;
+        self.diameter = fresh.diameter;
     }
 
     /// The decision, once taken (it is never revised).
@@ -410,6 +461,8 @@ mod tests {
             window: 3.0,
             blockage: 1.0,
             progress: 0.25,
+            watch: ClogWatched::Entrance,
+            entrance_depth: 1.5,
             stop_when_decided: true,
         }
     }
@@ -517,5 +570,110 @@ mod tests {
             w.observe(k * 10, 12.5, &[z(50.0 + k as f64 * 0.1)]);
         }
         assert_eq!(w.state(), ClogState::Undecided);
+    }
+
+    /// Two capsules pressed against the block face at z = 95 (the entrance zone of the paper's
+    /// channel starts at 100 − 1.5·8 = 88) and one still drifting far upstream, 2 lattice units
+    /// (the progress threshold) per 200 steps = 2.5 t_c.
+    fn settled_entrance_and_a_drifter(w: &mut ClogWatch, records: u64) -> Option<u64> {
+        let mut decided_at = None;
+        for k in 0..=records {
+            let drifter = Some([25.0, 5.0, 20.0 + k as f64 * 0.1]);
+            w.observe(k * 10, 12.5, &[z(95.0), Some([18.0, 5.0, 95.5]), drifter]);
+            if decided_at.is_none() && w.state() == ClogState::Clogged {
+                decided_at = Some(k * 10);
+            }
+        }
+        decided_at
+    }
+
+    #[test]
+    fn a_capsule_drifting_far_upstream_does_not_hold_the_clock_of_a_settled_entrance() {
+        let mut entrance = watch(3);
+        entrance.entrance_z = Some(88.0);
+        // Window 3 t_c = 240 steps after the first record.
+        assert_eq!(
+            settled_entrance_and_a_drifter(&mut entrance, 100),
+            Some(240)
+        );
+        let reason = &entrance.decision().unwrap().reason;
+        assert!(
+            reason.contains("in front of the opening (z ≥ 88.0)"),
+            "{reason}"
+        );
+        // Watching every capsule upstream, the drifter is progress every 200 steps.
+        let mut upstream = ClogWatch::new(
+            150.0,
+            1000.0,
+            8.0,
+            3,
+            ClogCriterion {
+                watch: ClogWatched::Upstream,
+                ..criterion()
+            },
+        );
+        upstream.entrance_z = Some(88.0);
+        assert_eq!(settled_entrance_and_a_drifter(&mut upstream, 100), None);
+        assert!(upstream.since_progress() < 2.5 + 1e-12);
+    }
+
+    #[test]
+    fn with_an_empty_entrance_every_capsule_upstream_is_watched() {
+        let mut w = watch(1);
+        w.entrance_z = Some(88.0);
+        for k in 0..=100u64 {
+            // Still on its way, far upstream: 2 lattice units per 2.5 t_c < window 3.
+            w.observe(k * 10, 12.5, &[z(50.0 + k as f64 * 0.1)]);
+        }
+        assert_eq!(w.state(), ClogState::Undecided);
+        // Each 2.5 t_c without progress is a blockage (≥ 1 t_c) that the next advance ends.
+        let b = w.blockages();
+        assert_eq!(b.len(), 5);
+        assert!(b[..4].iter().all(|b| b.end_step.is_some()), "{b:?}");
+    }
+
+    #[test]
+    fn a_capsule_arriving_in_the_entrance_zone_is_progress() {
+        let mut w = watch(2);
+        w.entrance_z = Some(88.0);
+        // One capsule at the face; the other approaches at 0.5 per record from z = 80: its
+        // advance counts only once it is inside the zone, at z = 88 (8 units past its reference).
+        let mut entered = None;
+        for k in 0..=20u64 {
+            let r = w.observe(k * 10, 12.5, &[z(95.0), z(80.0 + 0.5 * k as f64)]);
+            if k > 0 && r.since_progress == 0.0 && entered.is_none() {
+                entered = Some(k);
+            }
+        }
+        assert_eq!(entered, Some(16));
+    }
+
+    #[test]
+    fn a_resumed_watch_keeps_its_progress_and_takes_the_criterion_of_the_scene() {
+        let mut old = watch(2);
+        old.front = [4.0, 12.0, 80.0];
+        old.observe(0, 12.5, &[z(90.0), z(95.0)]);
+        old.observe(100, 12.5, &[z(90.5), z(151.0)]);
+        // A checkpoint written before `watch`, `entrance_depth` and `entrance_z` existed.
+        let mut json = serde_json::to_value(&old).unwrap();
+        let fields = json.as_object_mut().unwrap();
+        fields.remove("entrance_z");
+        let criterion = fields["criterion"].as_object_mut().unwrap();
+        criterion.remove("watch");
+        criterion.remove("entrance_depth");
+        let saved: ClogWatch = serde_json::from_value(json).expect("an old checkpoint loads");
+        assert_eq!(saved.entrance_z, None);
+        assert_eq!(saved.criterion.watch, ClogWatched::Entrance);
+        let mut fresh = watch(2);
+        fresh.entrance_z = Some(88.0);
+        fresh.criterion.window = 4.0;
+        fresh.restore_progress(&saved);
+        assert_eq!(
+            (fresh.entrance_z, fresh.criterion.window),
+            (Some(88.0), 4.0)
+        );
+        assert_eq!(fresh.escape_steps(), &[None, Some(100)]);
+        assert_eq!(fresh.flow_throughs(), old.flow_throughs());
+        assert_eq!(fresh.since_progress(), old.since_progress());
     }
 }

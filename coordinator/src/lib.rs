@@ -7,6 +7,7 @@ pub mod bench_membrane;
 pub mod bench_observer;
 pub mod check;
 pub mod clog;
+pub mod decide;
 pub mod live;
 pub mod output;
 pub mod plot;

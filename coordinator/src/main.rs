@@ -150,6 +150,38 @@ enum Cmd {
         #[arg(long, default_value_t = 4)]
         moments: usize,
     },
+    /// Replay the clog criterion (docs/CLOGGING.md) on the records of a results file — also of
+    /// a running simulation — with the scene's criterion or another window, progress threshold
+    /// or set of watched capsules; prints the state each would have decided, and when.
+    Decide {
+        /// The run's results.h5, or the output directory that holds it.
+        results: PathBuf,
+        /// Clog window(s) in flow-through times of the opening, comma-separated (default: the
+        /// scene's run.clog.window); one verdict per value.
+        #[arg(long, value_delimiter = ',')]
+        window: Vec<f64>,
+        /// Blockage threshold in t_c (default: the scene's run.clog.blockage; at most the window).
+        #[arg(long)]
+        blockage: Option<f64>,
+        /// Advance along z, in capsule diameters, that counts as progress (default: the scene's).
+        #[arg(long)]
+        progress: Option<f64>,
+        /// Capsules watched for progress (default: the scene's run.clog.watch).
+        #[arg(long, value_enum)]
+        watch: Option<WatchArg>,
+        /// Depth of the entrance zone in capsule diameters (default: the scene's).
+        #[arg(long)]
+        entrance_depth: Option<f64>,
+    },
+}
+
+/// `--watch` of `clogsim decide` (run.clog.watch).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum WatchArg {
+    /// The capsules in front of the opening (every capsule upstream while none is there).
+    Entrance,
+    /// Every capsule upstream of the exit.
+    Upstream,
 }
 
 #[derive(Subcommand, Debug)]
@@ -575,6 +607,14 @@ fn dispatch(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Decide {
+            results,
+            window,
+            blockage,
+            progress,
+            watch,
+            entrance_depth,
+        } => decide(&results, &window, blockage, progress, watch, entrance_depth),
         Cmd::Plot {
             results,
             out,
@@ -588,6 +628,77 @@ fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `clogsim decide`: the recorded decision, then one replayed verdict per window.
+fn decide(
+    results: &std::path::Path,
+    windows: &[f64],
+    blockage: Option<f64>,
+    progress: Option<f64>,
+    watch: Option<WatchArg>,
+    entrance_depth: Option<f64>,
+) -> Result<()> {
+    use coordinator::plot::read::Results;
+    use protocol::scene::ClogWatched;
+    let results = coordinator::plot::results_path(results)?;
+    let file = Results::open(&results)?;
+    let outcome = file.clog_outcome()?;
+    let mut criterion = file.scene.run.clog.clone();
+    drop(file);
+    if let Some(b) = blockage {
+        criterion.blockage = b;
+    }
+    if let Some(p) = progress {
+        criterion.progress = p;
+    }
+    if let Some(w) = watch {
+        criterion.watch = match w {
+            WatchArg::Entrance => ClogWatched::Entrance,
+            WatchArg::Upstream => ClogWatched::Upstream,
+        };
+    }
+    if let Some(e) = entrance_depth {
+        criterion.entrance_depth = e;
+    }
+    println!(
+        "{}: recorded state {}{}",
+        results.display(),
+        outcome.state.as_deref().unwrap_or("(none)"),
+        outcome
+            .reason
+            .as_deref()
+            .map(|r| format!(" — {r}"))
+            .unwrap_or_default()
+    );
+    let windows = if windows.is_empty() {
+        vec![criterion.window]
+    } else {
+        windows.to_vec()
+    };
+    for w in windows {
+        let mut c = criterion.clone();
+        c.window = w;
+        if blockage.is_none() {
+            c.blockage = c.blockage.min(w);
+        }
+        let r = coordinator::decide::replay(&results, &c)?;
+        let still = r
+            .longest_still()
+            .map(|(t, s)| format!("; longest stretch without progress {t:.2} t_c (at step {s})"))
+            .unwrap_or_default();
+        println!(
+            "watch {}, progress {}·d, blockage {} t_c, window {w} t_c: {}{still}",
+            match c.watch {
+                ClogWatched::Entrance => format!("entrance ({}·d deep)", c.entrance_depth),
+                ClogWatched::Upstream => "upstream".into(),
+            },
+            c.progress,
+            c.blockage,
+            r.verdict()
+        );
+    }
+    Ok(())
 }
 
 /// The context of a failed run: where what was written so far is.

@@ -131,6 +131,18 @@ fn wrong_types_and_bad_syntax_are_clear() {
         m.contains("fluid.collision") && m.contains("bgk") && m.contains("trt"),
         "{m}"
     );
+    let m = message(BASE, &["run.clog.watch=all"]);
+    assert!(
+        m.contains("run.clog.watch") && m.contains("entrance") && m.contains("upstream"),
+        "{m}"
+    );
+    let m = message(BASE, &["run.clog.entrance_depth=0"]);
+    assert!(
+        m.contains("run.clog.entrance_depth") && m.contains("> 0"),
+        "{m}"
+    );
+    let s = parse(BASE, &["run.clog.watch=upstream"]).unwrap();
+    assert_eq!(s.run.clog.watch, protocol::scene::ClogWatched::Upstream);
 }
 
 #[test]

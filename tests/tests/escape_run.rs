@@ -135,6 +135,24 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     let parts = summary["versions"]["participants"].as_array().unwrap();
     assert!(parts[0].as_str().unwrap().starts_with("fluid-proc "));
     assert!(parts[1].as_str().unwrap().starts_with("membrane-proc "));
+    let recorded = RecordedClock {
+        step: steps,
+        escapees,
+        since_progress: read_f64("clogging/since_progress"),
+        flow_throughs: read_f64("clogging/flow_throughs"),
+    };
+    // The replay opens the file without locking: HDF5 refuses a second, differently locked
+    // handle in one process.
+    drop(file);
+    criterion_replay_agrees(&s.results, &recorded, t_evac);
+}
+
+/// The run's own `/clogging` series.
+struct RecordedClock {
+    step: Vec<u64>,
+    escapees: Vec<u64>,
+    since_progress: Vec<f64>,
+    flow_throughs: Vec<f64>,
 }
 
 #[test]
@@ -235,4 +253,37 @@ fn opening_occupancy_agrees(
         .as_f64()
         .unwrap();
     assert!(u > 0.0, "capsules move downstream in the opening: {u}");
+}
+
+/// `clogsim decide`'s replay of the scene's criterion on the records of the file gives the
+/// run's own `/clogging` series and decision, to the bit.
+fn criterion_replay_agrees(results: &std::path::Path, recorded: &RecordedClock, t_evac: u64) {
+    use coordinator::clog::ClogState;
+    use coordinator::decide::replay;
+    use protocol::scene::ClogWatched;
+    let scene = coordinator::plot::read::Results::open(results)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .scene;
+    let r = replay(results, &scene.run.clog).unwrap_or_else(|e| panic!("replay: {e}"));
+    let steps: Vec<u64> = r.records.iter().map(|r| r.step).collect();
+    assert_eq!(steps, recorded.step);
+    let escapees: Vec<u64> = r.records.iter().map(|r| r.escapees as u64).collect();
+    assert_eq!(escapees, recorded.escapees);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let since: Vec<f64> = r.records.iter().map(|r| r.since_progress).collect();
+    assert_eq!(bits(&since), bits(&recorded.since_progress));
+    let tau: Vec<f64> = r.records.iter().map(|r| r.flow_throughs).collect();
+    assert_eq!(bits(&tau), bits(&recorded.flow_throughs));
+    assert_eq!(r.state(), ClogState::Evacuated);
+    assert_eq!(r.watch.evacuation_step(), Some(t_evac));
+    // Watching every capsule upstream of the exit replays too, to the same evacuation.
+    let mut all = scene.run.clog.clone();
+    all.watch = ClogWatched::Upstream;
+    let upstream = replay(results, &all).unwrap_or_else(|e| panic!("replay: {e}"));
+    assert_eq!(upstream.watch.evacuation_step(), Some(t_evac));
+    // A criterion that is not one is named, with the field.
+    let mut bad = scene.run.clog.clone();
+    bad.window = -1.0;
+    let e = replay(results, &bad).expect_err("window −1").to_string();
+    assert!(e.contains("run.clog.window = -1"), "{e}");
 }

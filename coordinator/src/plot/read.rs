@@ -73,6 +73,9 @@ impl Mesh {
     }
 }
 
+/// A dataset read whole: its values in row-major order and its shape.
+pub type Dataset<T> = (Vec<T>, Vec<usize>);
+
 /// The length all series can be read to: the shortest of `lengths` (0 for none). A run killed
 /// between the appends of one row leaves some datasets a row longer than others.
 pub fn common_len(lengths: &[usize]) -> usize {
@@ -155,6 +158,28 @@ impl Results {
             escapees: escapees[..rows].to_vec(),
             present: present[..rows].to_vec(),
         })
+    }
+
+    /// The dataset `name` (a path from the root, e.g. `capsules/series/centroid`) as a flat
+    /// vector of `T` in row-major order, with its shape; `None` when the file has no such
+    /// dataset.
+    pub fn dataset<T: hdf5::H5Type>(&self, name: &str) -> Result<Option<Dataset<T>>, PlotError> {
+        let path = &self.path;
+        let mut prefix = String::new();
+        for part in name.split('/') {
+            if !prefix.is_empty() {
+                prefix.push('/');
+            }
+            prefix.push_str(part);
+            if !self.file.link_exists(&prefix) {
+                return Ok(None);
+            }
+        }
+        let what = format!("reading /{name}");
+        let ds = self.file.dataset(name).map_err(hdf5_err(path, &what))?;
+        let shape = ds.shape();
+        let data = ds.read_raw::<T>().map_err(hdf5_err(path, &what))?;
+        Ok(Some((data, shape)))
     }
 
     /// The clog-detection attributes; absent ones (or "nan") are `None`.

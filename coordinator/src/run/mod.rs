@@ -784,7 +784,7 @@ fn drive<S: iceoryx2::service::Service>(
     if let (Some(w), Some(b)) = (watch.as_mut(), resume)
         && let Some(saved) = &b.watch
     {
-        *w = saved.clone();
+        w.restore_progress(saved);
     }
     let mut clog_out = match &watch {
         Some(_) if resume.is_some() => Some(crate::output::ClogOutput::reopen(

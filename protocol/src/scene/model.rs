@@ -335,8 +335,9 @@ impl RunControl {
 /// opening, t_c = V_c/Q: V_c = D·H·L_obst is the volume of the opening and Q the flow rate the
 /// fluid reports, so one t_c has passed when the fluid volume that fills the opening has flowed
 /// through it (∫Q dt = V_c). A blockage is a stretch of time in which no capsule escaped and
-/// no capsule upstream of the exit advanced its centroid by `progress`·d along z; it is a clog
-/// when it lasts `window` t_c, and transient if it clears before.
+/// no watched capsule (`watch`: those in front of the opening, by default) advanced its
+/// centroid by `progress`·d along z; it is a clog when it lasts `window` t_c, and transient if
+/// it clears before.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClogCriterion {
@@ -350,6 +351,15 @@ pub struct ClogCriterion {
     /// Advance of a capsule centroid along z, in capsule diameters d, that counts as progress.
     #[serde(default = "default_clog_progress")]
     pub progress: f64,
+    /// Which capsules' advance counts as progress (besides escapes).
+    #[serde(default)]
+    pub watch: ClogWatched,
+    /// Depth of the entrance zone in front of the opening, in capsule diameters d: with
+    /// `watch = "entrance"` the capsules whose centroid z lies in
+    /// [L_in − `entrance_depth`·d, z_exit) — the whole channel width, the opening included —
+    /// are the ones watched for progress.
+    #[serde(default = "default_entrance_depth")]
+    pub entrance_depth: f64,
     /// Stop the run once its state is decided (evacuated, or clogged for `window` t_c);
     /// `clogsim run --run-on` overrides it.
     #[serde(default = "default_true")]
@@ -362,6 +372,8 @@ impl Default for ClogCriterion {
             window: default_clog_window(),
             blockage: default_blockage_window(),
             progress: default_clog_progress(),
+            watch: ClogWatched::default(),
+            entrance_depth: default_entrance_depth(),
             stop_when_decided: true,
         }
     }
@@ -375,6 +387,26 @@ fn default_blockage_window() -> f64 {
 }
 fn default_clog_progress() -> f64 {
     0.25
+}
+fn default_entrance_depth() -> f64 {
+    1.5
+}
+
+/// The capsules whose advance along z counts as progress in the clog criterion
+/// (docs/CLOGGING.md, "Progress").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClogWatched {
+    /// The capsules in front of the opening (the entrance zone, `entrance_depth`·d deep, and
+    /// the opening itself) — SPEC.md §6's "no progress of the capsules in front of the
+    /// opening". While that zone holds no capsule, every capsule upstream of the exit is
+    /// watched, so capsules still on their way keep the clock from running.
+    #[default]
+    Entrance,
+    /// Every capsule upstream of the exit, wherever it is: the clock runs only once the whole
+    /// suspension behind the opening has settled (more conservative; much later decisions when
+    /// capsules far upstream are still drifting towards an arch).
+    Upstream,
 }
 
 fn default_status_interval() -> u64 {

@@ -182,6 +182,7 @@ pub fn validate(scene: &Scene) -> Result<(), FieldProblem> {
     positive("run.clog.window", clog.window)?;
     positive("run.clog.blockage", clog.blockage)?;
     positive("run.clog.progress", clog.progress)?;
+    positive("run.clog.entrance_depth", clog.entrance_depth)?;
     if clog.blockage > clog.window {
         return Err(problem(
             "run.clog.blockage",
