@@ -329,6 +329,11 @@ impl ClogWatch {
         self.diameter = fresh.diameter;
     }
 
+    /// Upstream end z of the entrance zone (`None` for a watch made without the scene).
+    pub fn entrance_z(&self) -> Option<f64> {
+        self.entrance_z
+    }
+
     /// The decision, once taken (it is never revised).
     pub fn decision(&self) -> Option<&Decision> {
         self.decision.as_ref()

@@ -281,8 +281,8 @@ pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
     out
 }
 
-/// Picks the run `which` names (a run id prefix or a scene name) among the live ones; without
-/// `which`, the only one.
+/// Picks the run `which` names among the live ones — a run id prefix or a scene name, else the
+/// beginning of a scene name; without `which`, the only one.
 fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
     let alive: Vec<&Sighting> = runs.iter().filter(|r| r.alive()).collect();
     let list = || {
@@ -300,13 +300,25 @@ fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
     };
     let chosen: Vec<&&Sighting> = match which {
         None => alive.iter().collect(),
-        Some(w) => alive
-            .iter()
-            .filter(|r| {
-                format!("{:016x}", r.run_id).starts_with(&w.to_ascii_lowercase())
-                    || r.latest.as_ref().is_some_and(|(h, _)| h.scene_name() == w)
-            })
-            .collect(),
+        Some(w) => {
+            let name = |r: &Sighting| r.latest.as_ref().map(|(h, _)| h.scene_name());
+            let named: Vec<&&Sighting> = alive
+                .iter()
+                .filter(|r| {
+                    format!("{:016x}", r.run_id).starts_with(&w.to_ascii_lowercase())
+                        || name(r).is_some_and(|n| n == w)
+                })
+                .collect();
+            if named.is_empty() {
+                // The beginning of a scene name: `paper-d1.25` for `paper-d1.25-ca0.001-seed1`.
+                alive
+                    .iter()
+                    .filter(|r| name(r).is_some_and(|n| n.starts_with(w)))
+                    .collect()
+            } else {
+                named
+            }
+        }
     };
     match (chosen.as_slice(), which) {
         ([one], _) => Ok(one.run_id),
@@ -319,7 +331,7 @@ fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
             list()
         ))),
         (_, _) => Err(LiveError::NotFound(format!(
-            "several simulations are running: name one (run id prefix or scene name):\n{}",
+            "several simulations are running or match: name one (run id prefix or scene name):\n{}",
             list()
         ))),
     }
@@ -454,5 +466,35 @@ mod tests {
         assert!(at("running, undecided") < at("N = 2/38"));
         assert!(at("N = 2/38") < at("gap ≥ 0.72"));
         assert_eq!(line.matches("undecided").count(), 1, "{line}");
+    }
+
+    #[test]
+    fn a_run_is_picked_by_id_prefix_scene_name_or_the_beginning_of_one() {
+        let run = |id: u64, name: &str| Sighting {
+            run_id: id,
+            latest: Some((
+                ObservablesHeader::new(id, name, std::process::id(), 10),
+                Vec::new(),
+            )),
+        };
+        let runs = [
+            run(0xaa00, "paper-d1.25-ca0.001-seed1"),
+            run(0xbb00, "paper-d3.25-ca0.1-seed1"),
+            run(0xcc00, "paper"),
+        ];
+        assert_eq!(pick(&runs, Some("paper-d1.25")).ok(), Some(0xaa00));
+        assert_eq!(
+            pick(&runs, Some("paper-d3.25-ca0.1-seed1")).ok(),
+            Some(0xbb00)
+        );
+        // A whole name wins over longer names it begins.
+        assert_eq!(pick(&runs, Some("paper")).ok(), Some(0xcc00));
+        assert_eq!(pick(&runs, Some("000000000000BB")).ok(), Some(0xbb00));
+        let e = pick(&runs, Some("paper-d"))
+            .expect_err("two match")
+            .to_string();
+        assert!(e.contains("several"), "{e}");
+        let e = pick(&runs, Some("demo")).expect_err("none").to_string();
+        assert!(e.contains("no running simulation matches `demo`"), "{e}");
     }
 }

@@ -68,8 +68,8 @@ pub enum ParticipantError {
         /// The mismatch.
         source: NodeError,
     },
-    /// The scene could not be used.
-    #[error("scene from the coordinator: {0}")]
+    /// The scene could not be used (the message names it as "scene from the coordinator").
+    #[error("{0}")]
     Scene(String),
     /// The solver failed (set-up or instability).
     #[error(transparent)]

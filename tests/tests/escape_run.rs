@@ -82,6 +82,26 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     );
     assert_eq!(escapees.last(), Some(&2));
     assert_eq!(attr(&file, "clog_state"), "evacuated");
+    // The criterion is stated beside its series: which capsules it watched, and from where.
+    let (watch, entrance_z) = {
+        let clogging = file.group("clogging").unwrap();
+        let watch: hdf5::types::VarLenUnicode = clogging
+            .attr("watch")
+            .and_then(|a| a.read_scalar())
+            .unwrap();
+        let entrance_z: f64 = clogging
+            .attr("entrance_z")
+            .and_then(|a| a.read_scalar())
+            .unwrap();
+        (watch, entrance_z)
+    };
+    assert_eq!(watch.as_str(), "entrance");
+    let scene = channel(20_000);
+    let (k, caps) = (
+        scene.geometry.constriction.as_ref().unwrap(),
+        scene.capsules.as_ref().unwrap(),
+    );
+    assert_eq!(entrance_z, k.start as f64 - 1.5 * 2.0 * caps.radius);
     assert_eq!(attr(&file, "t_evac"), t_evac.to_string());
     // N(t) steps when the centroids pass z = 30, as the series shows.
     let series = read_capsule_series(&s.results).unwrap();

@@ -9,14 +9,19 @@
 //! - `/clogging/blockages` (K × 3, f64): start step, end step (NaN while still blocked), length
 //!   in flow-through times of the opening — every stretch without progress of at least
 //!   `run.clog.blockage` t_c; the ended ones are transient blockages;
-//! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64).
+//! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64),
+//!   `watch` (string, `entrance` or `upstream`: the capsules watched for progress) and
+//!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`). A
+//!   file begun by a clogsim without the last two gets them when a newer one resumes it.
 //!
 //! The decision itself (state, reason, step, T_evac) is written as root attributes by the run.
 //! Rows are appended `step` last, so after a crash `step` is the shortest dataset.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+use hdf5::types::VarLenUnicode;
 use hdf5::{Dataset, File, Group};
+use protocol::scene::ClogWatched;
 
 use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets};
 use crate::clog::{Blockage, ClogRecord};
@@ -78,6 +83,51 @@ pub struct ClogLayout {
     pub blockage: f64,
     /// Progress threshold (d).
     pub progress: f64,
+    /// The capsules watched for progress (`run.clog.watch`).
+    pub watch: ClogWatched,
+    /// Upstream end z of the entrance zone (Δx).
+    pub entrance_z: f64,
+}
+
+impl ClogLayout {
+    /// Writes the criterion's attributes on `/clogging` that it does not have yet.
+    fn write_missing_attributes(&self, group: &Group, path: &Path) -> Result<(), OutputError> {
+        let err = OutputError::hdf5;
+        let names = group
+            .attr_names()
+            .map_err(err(path, "listing the attributes of /clogging"))?;
+        let has = |name: &str| names.iter().any(|n| n == name);
+        for (name, v) in [
+            ("exit_z", self.exit_z),
+            ("opening_volume", self.opening_volume),
+            ("window", self.window),
+            ("blockage", self.blockage),
+            ("progress", self.progress),
+            ("entrance_z", self.entrance_z),
+        ] {
+            if has(name) {
+                continue;
+            }
+            group
+                .new_attr::<f64>()
+                .shape(())
+                .create(name)
+                .and_then(|a| a.as_writer().write_scalar(&v))
+                .map_err(err(path, &format!("writing /clogging attribute {name}")))?;
+        }
+        if !has("watch") {
+            let text: VarLenUnicode = self.watch.name().parse().map_err(|e| {
+                OutputError::invalid(path, format!("attribute text of /clogging watch: {e}"))
+            })?;
+            group
+                .new_attr::<VarLenUnicode>()
+                .shape(())
+                .create("watch")
+                .and_then(|a| a.as_writer().write_scalar(&text))
+                .map_err(err(path, "writing /clogging attribute watch"))?;
+        }
+        Ok(())
+    }
 }
 
 impl ResultsFile {
@@ -92,20 +142,7 @@ impl ResultsFile {
         let group = file
             .create_group("clogging")
             .map_err(err(&path, "creating group /clogging"))?;
-        for (name, v) in [
-            ("exit_z", layout.exit_z),
-            ("opening_volume", layout.opening_volume),
-            ("window", layout.window),
-            ("blockage", layout.blockage),
-            ("progress", layout.progress),
-        ] {
-            group
-                .new_attr::<f64>()
-                .shape(())
-                .create(name)
-                .and_then(|a| a.as_writer().write_scalar(&v))
-                .map_err(err(&path, &format!("writing /clogging attribute {name}")))?;
-        }
+        layout.write_missing_attributes(&group, &path)?;
         let series = all_datasets(SERIES.map(|(name, element)| {
             let b = match element {
                 Element::F64 => group.new_dataset::<f64>(),
@@ -146,14 +183,20 @@ impl ResultsFile {
 
 impl ClogOutput {
     /// Reopens `/clogging` of an interrupted run to continue from step `keep_until` (rows of
-    /// later steps are removed; escapes and blockages are rewritten at the next record).
-    pub fn reopen(results: &ResultsFile, keep_until: u64) -> Result<ClogOutput, OutputError> {
+    /// later steps are removed; escapes and blockages are rewritten at the next record); the
+    /// attributes of `layout` that the file lacks (written by an older clogsim) are added.
+    pub fn reopen(
+        results: &ResultsFile,
+        keep_until: u64,
+        layout: &ClogLayout,
+    ) -> Result<ClogOutput, OutputError> {
         let path = results.path.clone();
         let file = results.file.clone();
         let err = OutputError::hdf5;
         let group = file
             .group("clogging")
             .map_err(err(&path, "opening /clogging"))?;
+        layout.write_missing_attributes(&group, &path)?;
         let open = |name: &str| {
             group
                 .dataset(name)

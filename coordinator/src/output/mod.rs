@@ -14,5 +14,7 @@ pub use capsules::{
 pub use clogging::{ClogLayout, ClogOutput};
 pub use health::HealthOutput;
 pub use open_file::{open_for_reading, open_for_writing};
-pub use results_file::{OutputError, ResultsFile, StatusRecord, read_timeseries};
+pub use results_file::{
+    FIRST_OVERLAP_STEP, OutputError, ResultsFile, StatusRecord, read_timeseries,
+};
 pub use xdmf::write_xdmf;

@@ -537,19 +537,23 @@ pub(super) fn all_datasets<const K: usize>(
         .unwrap_or_else(|_| unreachable!("K results give K datasets")))
 }
 
+/// Root attribute of `results.h5`: the first status step at which the minimum gap was negative
+/// (a membrane node crossed another capsule's membrane or a wall), as decimal text; absent if
+/// that never happened.
+pub const FIRST_OVERLAP_STEP: &str = "first_overlap_step";
+
 /// Removes the root attribute `first_overlap_step` when it names a step after `keep_until`: that
 /// overlap lies in the part of the run a resume computes again (runs are deterministic, so the
 /// resumed run sets it again when it gets there, unless it stops earlier).
 fn forget_overlap_after(file: &File, path: &Path, keep_until: u64) -> Result<(), OutputError> {
-    const NAME: &str = "first_overlap_step";
     let names = file
         .attr_names()
         .map_err(OutputError::hdf5(path, "listing the root attributes"))?;
-    if !names.iter().any(|n| n == NAME) {
+    if !names.iter().any(|n| n == FIRST_OVERLAP_STEP) {
         return Ok(());
     }
     let value = file
-        .attr(NAME)
+        .attr(FIRST_OVERLAP_STEP)
         .and_then(|a| a.read_scalar::<VarLenUnicode>())
         .map_err(OutputError::hdf5(
             path,
@@ -564,10 +568,11 @@ fn forget_overlap_after(file: &File, path: &Path, keep_until: u64) -> Result<(),
         );
     }
     if step.is_none_or(|step| step > keep_until) {
-        file.delete_attr(NAME).map_err(OutputError::hdf5(
-            path,
-            "removing the attribute first_overlap_step",
-        ))?;
+        file.delete_attr(FIRST_OVERLAP_STEP)
+            .map_err(OutputError::hdf5(
+                path,
+                "removing the attribute first_overlap_step",
+            ))?;
     }
     Ok(())
 }

@@ -787,26 +787,37 @@ fn drive<S: iceoryx2::service::Service>(
         w.restore_progress(saved);
     }
     let mut clog_out = match &watch {
-        Some(_) if resume.is_some() => Some(crate::output::ClogOutput::reopen(
-            results,
-            resume.map_or(0, |b| b.step),
-        )?),
-        Some(_) => {
+        Some(w) => {
             let d = Derived::of(scene);
             let c = &scene.run.clog;
-            Some(results.clog_output(&ClogLayout {
+            let layout = ClogLayout {
                 capsules: scene.capsules.as_ref().map_or(0, |c| c.count),
                 exit_z: d.exit_z.unwrap_or(f64::NAN),
                 opening_volume: d.opening_volume.unwrap_or(f64::NAN),
                 window: c.window,
                 blockage: c.blockage,
                 progress: c.progress,
-            })?)
+                watch: c.watch,
+                entrance_z: w.entrance_z().unwrap_or(f64::NAN),
+            };
+            Some(match resume {
+                Some(b) => crate::output::ClogOutput::reopen(results, b.step, &layout)?,
+                None => results.clog_output(&layout)?,
+            })
         }
         None => None,
     };
-    if watch.is_some() && resume.is_none() {
-        results.set_attribute("clog_state", "running")?;
+    match (&watch, resume) {
+        (Some(_), None) => results.set_attribute("clog_state", "running")?,
+        // Interrupted undecided: the attributes say so until the resumed run decides.
+        (Some(w), Some(b)) if w.decision().is_none() => {
+            results.set_attribute("clog_state", "running")?;
+            results.set_attribute(
+                "clog_reason",
+                &format!("not decided yet: running on (resumed from step {})", b.step),
+            )?;
+        }
+        _ => {}
     }
     let stop_when_decided = scene.run.clog.stop_when_decided && !opts.run_on;
 
@@ -973,7 +984,7 @@ fn drive<S: iceoryx2::service::Service>(
                         .as_ref()
                         .map_or(f64::NAN, |c| c.repulsion_strength)
                 );
-                results.set_attribute("first_overlap_step", &step.to_string())?;
+                results.set_attribute(crate::output::FIRST_OVERLAP_STEP, &step.to_string())?;
                 overlap_reported = true;
             }
             health = format!(

@@ -409,6 +409,16 @@ pub enum ClogWatched {
     Upstream,
 }
 
+impl ClogWatched {
+    /// The name as written in scene files and results (`entrance`, `upstream`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ClogWatched::Entrance => "entrance",
+            ClogWatched::Upstream => "upstream",
+        }
+    }
+}
+
 fn default_status_interval() -> u64 {
     100
 }
