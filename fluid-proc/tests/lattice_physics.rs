@@ -2,8 +2,10 @@
 //! and exactness of TRT bounce-back for plane Poiseuille flow.
 #![allow(clippy::needless_range_loop)] // index loops mirror the lattice formulas
 
-use fluid_proc::d3q19::{E, Q, W, equilibrium};
+use fluid_proc::collision::collide;
+use fluid_proc::d3q19::{CS2, E, OPP, Q, W, equilibrium};
 use fluid_proc::kernel::Simd;
+use fluid_proc::lanes::Lanes;
 use fluid_proc::{FluidSolver, Lattice, Relaxation};
 
 fn channel_with_block() -> Lattice {
@@ -286,4 +288,144 @@ fn initial_state_is_the_rest_equilibrium() {
         assert_eq!(s.populations()[i * n], W[i]);
     }
     assert_eq!(E[0], [0, 0, 0]);
+}
+
+// The lattice model itself: D3Q19 constants and the collision of one node.
+
+#[test]
+fn opposites_and_weights_are_consistent() {
+    let wsum: f64 = W.iter().sum();
+    assert!((wsum - 1.0).abs() < 1e-15);
+    for i in 0..Q {
+        assert_eq!(OPP[OPP[i]], i);
+        for a in 0..3 {
+            assert_eq!(E[OPP[i]][a], -E[i][a]);
+        }
+        assert_eq!(W[OPP[i]], W[i]);
+        if i % 2 == 1 {
+            assert_eq!(OPP[i], i + 1, "pairs must be (odd, odd + 1)");
+        }
+    }
+    // Lattice isotropy: Σ wᵢ eᵢₐ eᵢᵦ = c_s² δₐᵦ.
+    for a in 0..3 {
+        for b in 0..3 {
+            let s: f64 = (0..Q).map(|i| W[i] * (E[i][a] * E[i][b]) as f64).sum();
+            let expect = if a == b { CS2 } else { 0.0 };
+            assert!((s - expect).abs() < 1e-15);
+        }
+    }
+}
+
+/// Moments of the equilibrium: Σ f^eq = ρ, Σ f^eq e = ρu, Σ f^eq e e = ρ c_s² I + ρ u u.
+#[test]
+fn equilibrium_moments() {
+    let rho = 1.037;
+    let u = [0.031, -0.017, 0.052];
+    let feq = equilibrium(rho, u);
+    let m0: f64 = feq.iter().sum();
+    assert!((m0 - rho).abs() < 1e-14);
+    for a in 0..3 {
+        let m1: f64 = (0..Q).map(|i| feq[i] * E[i][a] as f64).sum();
+        assert!((m1 - rho * u[a]).abs() < 1e-14);
+        for b in 0..3 {
+            let m2: f64 = (0..Q).map(|i| feq[i] * (E[i][a] * E[i][b]) as f64).sum();
+            let expect = rho * u[a] * u[b] + if a == b { rho * CS2 } else { 0.0 };
+            assert!((m2 - expect).abs() < 1e-14, "Π_{a}{b}: {m2} vs {expect}");
+        }
+    }
+}
+
+fn sample_populations() -> [Lanes<1>; 19] {
+    let feq = equilibrium(1.02, [0.03, -0.01, 0.02]);
+    let mut f = [Lanes([0.0; 1]); 19];
+    for i in 0..Q {
+        // A non-equilibrium perturbation, deterministic.
+        f[i].0[0] = feq[i] * (1.0 + 0.01 * ((i * 7 % 5) as f64 - 2.0));
+    }
+    f
+}
+
+/// Collision conserves mass; with force F it changes momentum by exactly F
+/// (post-collision Σfe = ρu + F/2 with ρu = Σfe + F/2 before), for BGK and TRT.
+#[test]
+fn collision_conserves_mass_and_adds_the_force() {
+    for r in [Relaxation::bgk(0.8), Relaxation::trt(1.3, 3.0 / 16.0)] {
+        let mut f = sample_populations();
+        let before = f;
+        let force = [Lanes([1e-3]), Lanes([-2e-3]), Lanes([5e-4])];
+        collide(&mut f, &force, r);
+        let m0: f64 = (0..Q).map(|i| before[i].0[0]).sum();
+        let m1: f64 = (0..Q).map(|i| f[i].0[0]).sum();
+        assert!((m0 - m1).abs() < 1e-15);
+        for a in 0..3 {
+            let j0: f64 = (0..Q).map(|i| before[i].0[0] * E[i][a] as f64).sum();
+            let j1: f64 = (0..Q).map(|i| f[i].0[0] * E[i][a] as f64).sum();
+            assert!(
+                (j1 - j0 - force[a].0[0]).abs() < 1e-15,
+                "axis {a}: Δj = {}",
+                j1 - j0
+            );
+        }
+    }
+}
+
+/// BGK relaxes every population towards equilibrium by the factor 1 − 1/τ (no force),
+/// matching the textbook formula fᵢ − (fᵢ − fᵢᵉᑫ)/τ evaluated independently.
+#[test]
+fn bgk_matches_the_textbook_formula() {
+    let tau = 0.7;
+    let mut f = sample_populations();
+    let before = f;
+    let rho: f64 = (0..Q).map(|i| before[i].0[0]).sum();
+    let mut u = [0.0; 3];
+    for a in 0..3 {
+        u[a] = (0..Q).map(|i| before[i].0[0] * E[i][a] as f64).sum::<f64>() / rho;
+    }
+    let feq = equilibrium(rho, u);
+    collide(&mut f, &[Lanes([0.0]); 3], Relaxation::bgk(tau));
+    for i in 0..Q {
+        let expect = before[i].0[0] - (before[i].0[0] - feq[i]) / tau;
+        assert!((f[i].0[0] - expect).abs() < 1e-15, "population {i}");
+    }
+}
+
+/// The Guo source with BGK equals wᵢ(1 − 1/(2τ))[(eᵢ − u)/c_s² + (eᵢ·u)eᵢ/c_s⁴]·F,
+/// checked on an equilibrium state so that only the source remains.
+#[test]
+fn guo_source_matches_its_definition() {
+    let tau = 0.9;
+    let force = [2e-3, -1e-3, 3e-3];
+    let rho = 1.0;
+    let u = [0.02, 0.01, -0.03];
+    // Populations whose moments with the half-force correction give exactly (ρ, u).
+    let j = [
+        rho * u[0] - 0.5 * force[0],
+        rho * u[1] - 0.5 * force[1],
+        rho * u[2] - 0.5 * force[2],
+    ];
+    let shifted = [j[0] / rho, j[1] / rho, j[2] / rho];
+    let base = equilibrium(rho, shifted);
+    let feq = equilibrium(rho, u);
+    let mut f = [Lanes([0.0; 1]); 19];
+    for i in 0..Q {
+        f[i].0[0] = base[i];
+    }
+    let m = collide(
+        &mut f,
+        &[Lanes([force[0]]), Lanes([force[1]]), Lanes([force[2]])],
+        Relaxation::bgk(tau),
+    );
+    for a in 0..3 {
+        assert!((m.u[a][0] - u[a]).abs() < 1e-15);
+    }
+    for i in 0..Q {
+        let e = [E[i][0] as f64, E[i][1] as f64, E[i][2] as f64];
+        let eu = e[0] * u[0] + e[1] * u[1] + e[2] * u[2];
+        let mut s = 0.0;
+        for a in 0..3 {
+            s += (3.0 * (e[a] - u[a]) + 9.0 * eu * e[a]) * force[a];
+        }
+        let expect = base[i] - (base[i] - feq[i]) / tau + W[i] * (1.0 - 0.5 / tau) * s;
+        assert!((f[i].0[0] - expect).abs() < 1e-15, "population {i}");
+    }
 }

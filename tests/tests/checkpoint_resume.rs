@@ -121,6 +121,20 @@ fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
     let b = resume_run(&opts(db.path()), Some(400)).unwrap();
     assert_eq!(b.steps, 400);
     assert_same_results(&a, &b);
+    // The file says which coordinator continued it, and from where.
+    {
+        let file = coordinator::output::open_for_reading(&b.results).unwrap();
+        let resumes: hdf5::types::VarLenUnicode =
+            file.attr("resumes").and_then(|a| a.read_scalar()).unwrap();
+        assert_eq!(
+            resumes.as_str(),
+            format!(
+                "from step 200: clogsim {} (source_commit {})\n",
+                env!("CARGO_PKG_VERSION"),
+                coordinator::SOURCE_COMMIT
+            )
+        );
+    }
     // A resume past the end is refused with the step numbers.
     let e = resume_run(&opts(db.path()), Some(100))
         .unwrap_err()

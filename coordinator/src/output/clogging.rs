@@ -19,11 +19,10 @@
 
 use std::path::{Path, PathBuf};
 
-use hdf5::types::VarLenUnicode;
 use hdf5::{Dataset, File, Group};
 use protocol::scene::ClogWatched;
 
-use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets};
+use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets, write_str_attr};
 use crate::clog::{Blockage, ClogRecord};
 
 /// Element type of a `/clogging` series.
@@ -116,15 +115,7 @@ impl ClogLayout {
                 .map_err(err(path, &format!("writing /clogging attribute {name}")))?;
         }
         if !has("watch") {
-            let text: VarLenUnicode = self.watch.name().parse().map_err(|e| {
-                OutputError::invalid(path, format!("attribute text of /clogging watch: {e}"))
-            })?;
-            group
-                .new_attr::<VarLenUnicode>()
-                .shape(())
-                .create("watch")
-                .and_then(|a| a.as_writer().write_scalar(&text))
-                .map_err(err(path, "writing /clogging attribute watch"))?;
+            write_str_attr(group, path, "watch", self.watch.name())?;
         }
         Ok(())
     }

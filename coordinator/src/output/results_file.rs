@@ -404,6 +404,23 @@ impl ResultsFile {
         self.flush()
     }
 
+    /// The root attribute `name` as text (a string attribute), `None` if the file has none.
+    pub fn string_attribute(&self, name: &str) -> Result<Option<String>, OutputError> {
+        let what = format!("reading the root attribute {name:?} (a string)");
+        let names = self
+            .file
+            .attr_names()
+            .map_err(OutputError::hdf5(&self.path, &what))?;
+        if !names.iter().any(|n| n == name) {
+            return Ok(None);
+        }
+        self.file
+            .attr(name)
+            .and_then(|a| a.read_scalar::<VarLenUnicode>())
+            .map(|v| Some(v.as_str().to_owned()))
+            .map_err(OutputError::hdf5(&self.path, &what))
+    }
+
     /// Number of status records written.
     pub fn records(&self) -> usize {
         self.records

@@ -521,6 +521,18 @@ fn run_with<S: iceoryx2::service::Service>(
             let mut r = ResultsFile::reopen(&opts.out_dir, b.step)?;
             r.set_attribute("run_state", "running")?;
             r.set_attribute("resumed_from_step", &b.step.to_string())?;
+            // One line per resume: which coordinator continued the run, from where (the
+            // root `source_commit` names the one that began it).
+            let earlier = r.string_attribute("resumes")?.unwrap_or_default();
+            r.set_attribute(
+                "resumes",
+                &format!(
+                    "{earlier}from step {}: clogsim {} (source_commit {})\n",
+                    b.step,
+                    env!("CARGO_PKG_VERSION"),
+                    crate::SOURCE_COMMIT
+                ),
+            )?;
             r
         }
         None => ResultsFile::create(
