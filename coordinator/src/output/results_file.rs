@@ -406,19 +406,7 @@ impl ResultsFile {
 
     /// The root attribute `name` as text (a string attribute), `None` if the file has none.
     pub fn string_attribute(&self, name: &str) -> Result<Option<String>, OutputError> {
-        let what = format!("reading the root attribute {name:?} (a string)");
-        let names = self
-            .file
-            .attr_names()
-            .map_err(OutputError::hdf5(&self.path, &what))?;
-        if !names.iter().any(|n| n == name) {
-            return Ok(None);
-        }
-        self.file
-            .attr(name)
-            .and_then(|a| a.read_scalar::<VarLenUnicode>())
-            .map(|v| Some(v.as_str().to_owned()))
-            .map_err(OutputError::hdf5(&self.path, &what))
+        root_string_attribute(&self.file, &self.path, name)
     }
 
     /// Number of status records written.
@@ -562,20 +550,28 @@ pub const FIRST_OVERLAP_STEP: &str = "first_overlap_step";
 /// Removes the root attribute `first_overlap_step` when it names a step after `keep_until`: that
 /// overlap lies in the part of the run a resume computes again (runs are deterministic, so the
 /// resumed run sets it again when it gets there, unless it stops earlier).
-fn forget_overlap_after(file: &File, path: &Path, keep_until: u64) -> Result<(), OutputError> {
-    let names = file
-        .attr_names()
-        .map_err(OutputError::hdf5(path, "listing the root attributes"))?;
-    if !names.iter().any(|n| n == FIRST_OVERLAP_STEP) {
-        return Ok(());
+/// The root attribute `name` of `file` (at `path`) as text (a string attribute), `None` if the
+/// file has none.
+fn root_string_attribute(
+    file: &File,
+    path: &Path,
+    name: &str,
+) -> Result<Option<String>, OutputError> {
+    let what = format!("reading the root attribute {name:?} (a string)");
+    let names = file.attr_names().map_err(OutputError::hdf5(path, &what))?;
+    if !names.iter().any(|n| n == name) {
+        return Ok(None);
     }
-    let value = file
-        .attr(FIRST_OVERLAP_STEP)
+    file.attr(name)
         .and_then(|a| a.read_scalar::<VarLenUnicode>())
-        .map_err(OutputError::hdf5(
-            path,
-            "reading the attribute first_overlap_step",
-        ))?;
+        .map(|v| Some(v.as_str().to_owned()))
+        .map_err(OutputError::hdf5(path, &what))
+}
+
+fn forget_overlap_after(file: &File, path: &Path, keep_until: u64) -> Result<(), OutputError> {
+    let Some(value) = root_string_attribute(file, path, FIRST_OVERLAP_STEP)? else {
+        return Ok(());
+    };
     let step = value.as_str().parse::<u64>().ok();
     if step.is_none() {
         tracing::warn!(
