@@ -51,6 +51,9 @@ pub struct BendingWorkspace {
     gaussian_curvature: Vec<f64>,
     /// (Δ_s H)_i: Laplace–Beltrami of the mean curvature (1/length³).
     laplacian_h: Vec<f64>,
+    /// cot θ_k of the three corners of each triangle, as [`compute_geometry`] found them
+    /// (`None`: a degenerate triangle, skipped); [`compute_laplacian_h`] reuses them.
+    triangle_cotangents: Vec<Option<[f64; 3]>>,
 }
 
 impl BendingWorkspace {
@@ -65,6 +68,7 @@ impl BendingWorkspace {
             mean_curvature: vec![0.0; node_count],
             gaussian_curvature: vec![0.0; node_count],
             laplacian_h: vec![0.0; node_count],
+            triangle_cotangents: Vec::new(),
         }
     }
 
@@ -104,9 +108,14 @@ impl BendingWorkspace {
         &self.laplacian_h
     }
 
-    fn ensure(&mut self, node_count: usize) {
+    /// Sizes the workspace for `node_count` nodes and `triangle_count` triangles (allocating
+    /// only when a count changes: the first call on a mesh, then never).
+    fn ensure(&mut self, node_count: usize, triangle_count: usize) {
         if self.node_count() != node_count {
             *self = Self::new(node_count);
+        }
+        if self.triangle_cotangents.len() != triangle_count {
+            self.triangle_cotangents = vec![None; triangle_count];
         }
     }
 }
@@ -121,17 +130,40 @@ fn corner_cotangents(p: &[Vector3<f64>; 3]) -> Option<TriangleCorners> {
     if twice_area.is_nan() || twice_area <= 0.0 {
         return None;
     }
-    let mut cot = [0.0; 3];
-    for k in 0..3 {
+    let mut dots = [0.0; 3];
+    for (k, dot) in dots.iter_mut().enumerate() {
         let u = p[(k + 1) % 3] - p[k];
         let v = p[(k + 2) % 3] - p[k];
-        cot[k] = u.dot(&v) / twice_area;
+        *dot = u.dot(&v);
     }
+    let cot = divide3(dots, twice_area);
     Some(TriangleCorners {
         cot,
         twice_area,
         cross,
     })
+}
+
+/// `[a₀/d, a₁/d, a₂/d]`, each quotient correctly rounded as by `/` (so bit for bit the scalar
+/// result): on x86-64 the first two in one SSE2 division, which halves the division latency
+/// that follows the square root of every triangle's area.
+#[inline(always)]
+fn divide3(a: [f64; 3], d: f64) -> [f64; 3] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_div_pd, _mm_set_pd, _mm_set1_pd, _mm_storeu_pd};
+        let mut pair = [0.0; 2];
+        // SAFETY: SSE2 is part of the x86-64 baseline; the store writes the two f64 of `pair`.
+        unsafe {
+            let q = _mm_div_pd(_mm_set_pd(a[1], a[0]), _mm_set1_pd(d));
+            _mm_storeu_pd(pair.as_mut_ptr(), q);
+        }
+        [pair[0], pair[1], a[2] / d]
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        [a[0] / d, a[1] / d, a[2] / d]
+    }
 }
 
 /// Per-corner quantities of one triangle.
@@ -188,20 +220,22 @@ fn corners(triangle: &[u32; 3], positions: &[Vector3<f64>]) -> ([usize; 3], [Vec
 
 /// Fills normals, mixed areas, angle sums, Δ_s x, H and K of the workspace.
 fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut BendingWorkspace) {
-    ws.ensure(positions.len());
+    ws.ensure(positions.len(), triangles.len());
     ws.mean_curvature_normal.fill(Vector3::zeros());
     ws.normals.fill(Vector3::zeros());
     ws.mixed_areas.fill(0.0);
     ws.corner_products.fill([1.0, 0.0]);
     ws.corner_turns.fill(0);
 
-    for triangle in triangles {
+    for (triangle, cached) in triangles.iter().zip(&mut ws.triangle_cotangents) {
         let (idx, p) = corners(triangle, positions);
+        let corners = corner_cotangents(&p);
+        *cached = corners.as_ref().map(|c| c.cot);
         let Some(TriangleCorners {
             cot,
             twice_area,
             cross,
-        }) = corner_cotangents(&p)
+        }) = corners
         else {
             continue;
         };
@@ -250,18 +284,15 @@ fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut
     }
 }
 
-/// Fills (Δ_s H)_i in the workspace from H_i and the mixed areas (needs [`compute_geometry`]).
-fn compute_laplacian_h(
-    triangles: &[[u32; 3]],
-    positions: &[Vector3<f64>],
-    ws: &mut BendingWorkspace,
-) {
+/// Fills (Δ_s H)_i in the workspace from H_i, the mixed areas and the corner cotangents of
+/// the same positions (needs [`compute_geometry`] first: it leaves them in the workspace).
+fn compute_laplacian_h(triangles: &[[u32; 3]], ws: &mut BendingWorkspace) {
     ws.laplacian_h.fill(0.0);
-    for triangle in triangles {
-        let (idx, p) = corners(triangle, positions);
-        let Some(TriangleCorners { cot, .. }) = corner_cotangents(&p) else {
+    for (triangle, cached) in triangles.iter().zip(&ws.triangle_cotangents) {
+        let Some(cot) = cached else {
             continue;
         };
+        let idx = triangle.map(|v| v as usize);
         for k in 0..3 {
             let (i, j) = (idx[(k + 1) % 3], idx[(k + 2) % 3]);
             let flux = cot[k] * (ws.mean_curvature[j] - ws.mean_curvature[i]);
@@ -310,7 +341,7 @@ pub fn add_bending_forces(
         "bending: one force per node expected"
     );
     compute_geometry(triangles, positions, ws);
-    compute_laplacian_h(triangles, positions, ws);
+    compute_laplacian_h(triangles, ws);
     for (i, force) in forces.iter_mut().enumerate() {
         let h = ws.mean_curvature[i];
         let density =

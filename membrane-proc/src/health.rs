@@ -186,6 +186,9 @@ impl HealthProblem {
     }
 }
 
+/// Triangles per chunk of the area pass of [`check_capsule`] (a multiple of the SIMD width).
+const TRIANGLE_CHUNK: usize = 8;
+
 #[inline]
 fn corners(t: &[u32; 3], x: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
     (x[t[0] as usize], x[t[1] as usize], x[t[2] as usize])
@@ -284,29 +287,52 @@ pub fn check_capsule(
     let centroid = current.iter().sum::<Vector3<f64>>() / current.len() as f64;
 
     // 3. Inverted triangles (centroid pre-screen, confirmed against the surrounding surface);
-    // 4. collected with the area ratios; volume and area summed on the way.
+    // 4. collected with the area ratios; volume and area summed on the way. Triangles go in
+    // chunks so that the square roots and divisions run as packed SIMD instructions; the sums
+    // and the minimum still take the triangles in order, so the figures are those of a plain
+    // loop, bit for bit.
     let mut volume6 = 0.0;
     let mut area2 = 0.0;
     let (mut min_ratio, mut min_triangle) = (f64::INFINITY, 0usize);
     let mut worst_inverted: Option<(usize, f64)> = None;
-    for (k, t) in triangles.iter().enumerate() {
-        let (a, b, c) = corners(t, current);
-        let n = (b - a).cross(&(c - a));
-        let (ra, rb, rc) = (a - centroid, b - centroid, c - centroid);
-        volume6 += ra.dot(&rb.cross(&rc));
-        let twice = n.norm();
-        area2 += twice;
-        let ratio = 0.5 * twice / reference_triangle_areas[k];
-        if ratio < min_ratio || ratio.is_nan() {
-            (min_ratio, min_triangle) = (ratio, k);
+    for (chunk, (tris, refs)) in triangles
+        .chunks(TRIANGLE_CHUNK)
+        .zip(reference_triangle_areas.chunks(TRIANGLE_CHUNK))
+        .enumerate()
+    {
+        let first = chunk * TRIANGLE_CHUNK;
+        // |n|² per triangle (n = twice the area vector), then |n| and |n|/(2A₀); padding lanes
+        // hold 1 so that they divide and take roots harmlessly.
+        let mut twice = [1.0f64; TRIANGLE_CHUNK];
+        let mut reference = [1.0f64; TRIANGLE_CHUNK];
+        reference[..refs.len()].copy_from_slice(refs);
+        for (j, t) in tris.iter().enumerate() {
+            let (a, b, c) = corners(t, current);
+            let n = (b - a).cross(&(c - a));
+            let (ra, rb, rc) = (a - centroid, b - centroid, c - centroid);
+            volume6 += ra.dot(&rb.cross(&rc));
+            twice[j] = n.norm_squared();
+            // The sign of n·(r_a + r_b + r_c) is that of n·(centroid of T − capsule centroid).
+            let outward = n.dot(&(ra + rb + rc));
+            let k = first + j;
+            if outward < 0.0
+                && let Some(cosine) = surrounding_cosine(k, t, n, triangles, current)
+                && cosine < 0.0
+                && worst_inverted.is_none_or(|(_, w)| cosine < w)
+            {
+                worst_inverted = Some((k, cosine));
+            }
         }
-        let outward = n.dot(&((ra + rb + rc) / 3.0));
-        if outward < 0.0
-            && let Some(cosine) = surrounding_cosine(k, t, n, triangles, current)
-            && cosine < 0.0
-            && worst_inverted.is_none_or(|(_, w)| cosine < w)
-        {
-            worst_inverted = Some((k, cosine));
+        let mut ratio = [0.0f64; TRIANGLE_CHUNK];
+        for ((r, w), a0) in ratio.iter_mut().zip(twice.iter_mut()).zip(&reference) {
+            *w = w.sqrt();
+            *r = 0.5 * *w / a0;
+        }
+        for (j, (&w, &r)) in twice.iter().zip(&ratio).take(tris.len()).enumerate() {
+            area2 += w;
+            if r < min_ratio || r.is_nan() {
+                (min_ratio, min_triangle) = (r, first + j);
+            }
         }
     }
     if let Some((triangle, cosine)) = worst_inverted {

@@ -1018,3 +1018,67 @@ fn volume_and_area_drift_and_degenerate_triangles_are_reported() {
         Err(HealthProblem::Inconsistent { capsule: 9, .. })
     ));
 }
+
+/// The figures are those of a plain per-triangle loop, bit for bit, whether or not the triangle
+/// count fills the last chunk of the area pass: level 0 (20 triangles, a partial last chunk)
+/// and level 3 (1 280). A seeded wobble makes every triangle different, and the last
+/// triangle's reference area is doubled, so the smallest area ratio is found in the last chunk.
+#[test]
+fn health_figures_equal_a_plain_loop_bit_for_bit() {
+    for level in [0, 3] {
+        let m = icosphere(level, 4.0).unwrap();
+        let mut rng = Rng::new(11);
+        let x: Vec<Vector3<f64>> = m
+            .nodes
+            .iter()
+            .map(|p| {
+                let mut w = || 1.0 + 0.04 * (rng.next_f64() - 0.5);
+                v(p.x * w(), p.y * w(), p.z * w())
+            })
+            .collect();
+        let twice: Vec<f64> = m
+            .triangles
+            .iter()
+            .map(|t| {
+                let (a, b, c) = (x[t[0] as usize], x[t[1] as usize], x[t[2] as usize]);
+                (b - a).cross(&(c - a)).norm()
+            })
+            .collect();
+        let mut reference: Vec<f64> = twice.iter().map(|t| 0.5 * t).collect();
+        let last = reference.len() - 1;
+        reference[last] *= 2.0;
+        let (mut area2, mut min_ratio, mut min_triangle) = (0.0, f64::INFINITY, 0);
+        for (k, (t, a0)) in twice.iter().zip(&reference).enumerate() {
+            area2 += t;
+            let ratio = 0.5 * t / a0;
+            if ratio < min_ratio {
+                (min_ratio, min_triangle) = (ratio, k);
+            }
+        }
+        let mut wobbled = m.clone();
+        wobbled.nodes = x.clone();
+        let h = check_capsule(
+            0,
+            &m.triangles,
+            wobbled.volume(),
+            wobbled.area(),
+            &reference,
+            &x,
+            &x,
+            &HealthLimits::default(),
+        )
+        .unwrap();
+        assert_eq!(min_triangle, last, "level {level}");
+        assert_eq!(h.min_area_triangle, last, "level {level}");
+        assert_eq!(
+            h.min_area_ratio.to_bits(),
+            min_ratio.to_bits(),
+            "level {level}"
+        );
+        assert_eq!(h.area.to_bits(), (0.5 * area2).to_bits(), "level {level}");
+        assert!(
+            (h.min_area_ratio - 0.5).abs() < 1e-15,
+            "level {level}: {h:?}"
+        );
+    }
+}
