@@ -229,13 +229,13 @@ fn compute_geometry(triangles: &[[u32; 3]], positions: &[Vector3<f64>], ws: &mut
 
     for (triangle, cached) in triangles.iter().zip(&mut ws.triangle_cotangents) {
         let (idx, p) = corners(triangle, positions);
-        let corners = corner_cotangents(&p);
-        *cached = corners.as_ref().map(|c| c.cot);
+        let found = corner_cotangents(&p);
+        *cached = found.as_ref().map(|c| c.cot);
         let Some(TriangleCorners {
             cot,
             twice_area,
             cross,
-        }) = corners
+        }) = found
         else {
             continue;
         };

@@ -767,10 +767,9 @@ struct Capsule {
     triangle_areas: Vec<f64>,
 }
 
-fn sphere() -> Capsule {
-    let m = icosphere(3, 4.0).unwrap();
-    let triangle_areas = m
-        .triangles
+/// Area ½|(b − a) × (c − a)| of every triangle of `m` at its nodes.
+fn triangle_areas(m: &membrane_proc::Mesh) -> Vec<f64> {
+    m.triangles
         .iter()
         .map(|t| {
             let (a, b, c) = (
@@ -780,7 +779,12 @@ fn sphere() -> Capsule {
             );
             0.5 * (b - a).cross(&(c - a)).norm()
         })
-        .collect();
+        .collect()
+}
+
+fn sphere() -> Capsule {
+    let m = icosphere(3, 4.0).unwrap();
+    let triangle_areas = triangle_areas(&m);
     let centre = v(20.0, 7.0, 30.0);
     Capsule {
         volume: m.volume(),
@@ -1026,45 +1030,35 @@ fn volume_and_area_drift_and_degenerate_triangles_are_reported() {
 #[test]
 fn health_figures_equal_a_plain_loop_bit_for_bit() {
     for level in [0, 3] {
-        let m = icosphere(level, 4.0).unwrap();
+        let mut wobbled = icosphere(level, 4.0).unwrap();
         let mut rng = Rng::new(11);
-        let x: Vec<Vector3<f64>> = m
-            .nodes
-            .iter()
-            .map(|p| {
-                let mut w = || 1.0 + 0.04 * (rng.next_f64() - 0.5);
-                v(p.x * w(), p.y * w(), p.z * w())
-            })
-            .collect();
-        let twice: Vec<f64> = m
-            .triangles
-            .iter()
-            .map(|t| {
-                let (a, b, c) = (x[t[0] as usize], x[t[1] as usize], x[t[2] as usize]);
-                (b - a).cross(&(c - a)).norm()
-            })
-            .collect();
-        let mut reference: Vec<f64> = twice.iter().map(|t| 0.5 * t).collect();
+        for p in &mut wobbled.nodes {
+            let mut w = || 1.0 + 0.04 * (rng.next_f64() - 0.5);
+            *p = v(p.x * w(), p.y * w(), p.z * w());
+        }
+        let areas = triangle_areas(&wobbled);
+        let mut reference = areas.clone();
         let last = reference.len() - 1;
         reference[last] *= 2.0;
+        // |n| = 2A exactly (halving and doubling are exact).
         let (mut area2, mut min_ratio, mut min_triangle) = (0.0, f64::INFINITY, 0);
-        for (k, (t, a0)) in twice.iter().zip(&reference).enumerate() {
-            area2 += t;
-            let ratio = 0.5 * t / a0;
+        for (k, (area, a0)) in areas.iter().zip(&reference).enumerate() {
+            let twice = 2.0 * area;
+            area2 += twice;
+            let ratio = 0.5 * twice / a0;
             if ratio < min_ratio {
                 (min_ratio, min_triangle) = (ratio, k);
             }
         }
-        let mut wobbled = m.clone();
-        wobbled.nodes = x.clone();
+        let x = &wobbled.nodes;
         let h = check_capsule(
             0,
-            &m.triangles,
+            &wobbled.triangles,
             wobbled.volume(),
             wobbled.area(),
             &reference,
-            &x,
-            &x,
+            x,
+            x,
             &HealthLimits::default(),
         )
         .unwrap();
