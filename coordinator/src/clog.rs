@@ -8,10 +8,11 @@
 //!   step of a capsule is the first record at which it is past the exit (resolution: one
 //!   status interval).
 //! - **Time in flow-through times of the opening**, τ = ∫ Q dt / V_c (trapezoidal rule over the
-//!   records), V_c = D·H·L_obst: τ grows by one when the fluid that fills the opening has
-//!   flowed through it. A clogged opening still lets fluid through (between and around the
-//!   capsules of the arch), but less: the criterion then waits longer in steps, which is the
-//!   point — it asks that the capsules stayed put while fluid kept flowing past them.
+//!   records), V_c = D·H·L_obst. With the default clock (`run.clog.clock = "free-flow"`) Q is
+//!   the highest flow rate reported so far, Q_free: τ grows by one each time the free opening
+//!   would have been flushed once, a fixed number of steps once the flow has developed. With
+//!   `clock = "flow"` Q is the flow rate of each record: τ then counts the fluid that actually
+//!   passed, and slows — for a perfect seal, stops — as a blockage seals the opening.
 //! - **Progress**: a record at which some capsule escaped, or some *watched* capsule advanced
 //!   its centroid by at least `progress`·d along z since the last progress record (every
 //!   reference position is reset at each progress record). Watched (`run.clog.watch`): by
@@ -25,7 +26,7 @@
 //!
 //! Time is in lattice time steps, lengths in lattice spacings.
 
-use protocol::scene::{ClogCriterion, ClogWatched, Derived, Scene};
+use protocol::scene::{ClogClock, ClogCriterion, ClogWatched, Derived, Scene};
 use serde::{Deserialize, Serialize};
 
 /// The state of a run as far as clogging goes.
@@ -98,14 +99,28 @@ pub struct ClogWatch {
     /// Whether a record was observed (the first one sets the references).
     started: bool,
     escapees: usize,
-    /// τ: flow-through times of the opening so far.
+    /// τ: flow-through times of the opening so far, on the clock of `clock`.
     flow_throughs: f64,
+    /// The clock τ runs on. A watch saved by a clogsim older than the clock choice ran on the
+    /// flow clock, and a run keeps its clock when resumed ([`ClogWatch::restore_progress`]).
+    #[serde(default = "flow_clock")]
+    clock: ClogClock,
+    /// Q_free: the highest flow rate of the records so far (volume per step); `None` in a
+    /// watch saved before it was kept (not known for the records before the resume).
+    #[serde(default)]
+    peak_flow: Option<f64>,
     /// τ at the last progress record.
     last_progress_tau: f64,
     last_progress_step: u64,
+    /// Step and clock rate (the Q the clock ran on) of the previous record.
     previous: Option<(u64, f64)>,
     blockages: Vec<Blockage>,
     decision: Option<Decision>,
+}
+
+/// The clock of a watch saved before the clock could be chosen.
+fn flow_clock() -> ClogClock {
+    ClogClock::Flow
 }
 
 /// One record of N(t) and the clock of the criterion.
@@ -117,7 +132,7 @@ pub struct ClogRecord {
     pub escapees: usize,
     /// Capsules still simulated.
     pub present: usize,
-    /// τ = ∫Q dt / V_c so far.
+    /// τ = ∫Q dt / V_c so far (Q on the watch's clock).
     pub flow_throughs: f64,
     /// Flow-through times since the last progress record.
     pub since_progress: f64,
@@ -162,6 +177,8 @@ impl ClogWatch {
             front: [f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
             entrance_z: None,
             opening_volume,
+            clock: criterion.clock,
+            peak_flow: Some(0.0),
             criterion,
             diameter,
             escape_step: vec![None; capsules],
@@ -189,14 +206,22 @@ impl ClogWatch {
             .flatten()
             .filter(|c| c[0] >= x_lo && c[0] <= x_hi && c[2] >= z_lo && c[2] < self.exit_z)
             .count();
-        if let Some((s0, q0)) = self.previous
+        if let Some(peak) = self.peak_flow.as_mut() {
+            *peak = peak.max(q);
+        }
+        let rate = match (self.clock, self.peak_flow) {
+            (ClogClock::FreeFlow, Some(peak)) => peak,
+            // A free-flow watch always knows its peak; the flow clock needs none.
+            _ => q,
+        };
+        if let Some((s0, r0)) = self.previous
             && step > s0
         {
             let dt = (step - s0) as f64;
-            let volume = 0.5 * (q0.max(0.0) + q.max(0.0)) * dt;
+            let volume = 0.5 * (r0.max(0.0) + rate.max(0.0)) * dt;
             self.flow_throughs += volume / self.opening_volume;
         }
-        self.previous = Some((step, q));
+        self.previous = Some((step, rate));
         let first = !self.started;
         self.started = true;
         let mut progress = false;
@@ -276,9 +301,10 @@ impl ClogWatch {
                     step,
                     in_front,
                     reason: format!(
-                        "no escapee and no capsule {watched} advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}) since step {}; N = {} of {total}; {plug}",
+                        "no escapee and no capsule {watched} advanced by {:.2}·d along z for {since:.2} flow-through times of the opening (≥ window {}, {} clock) since step {}; N = {} of {total}; {plug}",
                         self.criterion.progress,
                         self.criterion.window,
+                        self.clock.name(),
                         self.last_progress_step,
                         self.escapees
                     ),
@@ -318,8 +344,11 @@ impl ClogWatch {
     /// Takes over the progress of `saved` (a watch of the same scene written to a checkpoint):
     /// escapes, references, clock, blockages and decision. The criterion and geometry stay
     /// those of `self`, built from the scene, so a watch saved by an older clogsim (which may
-    /// lack fields) resumes with the criterion the scene asks for now.
-    pub fn restore_progress(&mut self, saved: &ClogWatch) {
+    /// lack fields) resumes with the criterion the scene asks for now — except the clock: τ,
+    /// the time since the last progress and the blockages so far are on the clock `saved` ran
+    /// on, so the run keeps it. Returns the clock the scene asked for when it differs (the
+    /// caller says so); `clogsim decide --clock` replays a finished run on the other one.
+    pub fn restore_progress(&mut self, saved: &ClogWatch) -> Option<ClogClock> {
         let fresh = std::mem::replace(self, saved.clone());
         self.exit_z = fresh.exit_z;
         self.front = fresh.front;
@@ -327,6 +356,26 @@ impl ClogWatch {
         self.opening_volume = fresh.opening_volume;
         self.criterion = fresh.criterion;
         self.diameter = fresh.diameter;
+        let asked = self.criterion.clock;
+        self.criterion.clock = self.clock;
+        (asked != self.clock).then_some(asked)
+    }
+
+    /// V_c: the fluid volume of the opening (lattice units³).
+    pub fn opening_volume(&self) -> f64 {
+        self.opening_volume
+    }
+
+    /// The clock τ runs on.
+    pub fn clock(&self) -> ClogClock {
+        self.clock
+    }
+
+    /// Q_free: the highest flow rate of the records so far (volume per step); `None` before
+    /// the first record with flow, and for a run resumed from a checkpoint that did not keep
+    /// it (older than the choice of clock).
+    pub fn peak_flow(&self) -> Option<f64> {
+        self.peak_flow.filter(|q| *q > 0.0)
     }
 
     /// Upstream end z of the entrance zone (`None` for a watch made without the scene).
@@ -467,9 +516,17 @@ mod tests {
             blockage: 1.0,
             progress: 0.25,
             watch: ClogWatched::Entrance,
+            clock: ClogClock::FreeFlow,
             entrance_depth: 1.5,
             stop_when_decided: true,
         }
+    }
+
+    /// [`watch`] on the flow clock.
+    fn flow_clock_watch(capsules: usize) -> ClogWatch {
+        let mut c = criterion();
+        c.clock = ClogClock::Flow;
+        ClogWatch::new(150.0, 1000.0, 8.0, capsules, c)
     }
 
     /// Exit at z = 150, V_c = 1000, d = 8, so progress = 2 lattice units; Q = 12.5 per step →
@@ -549,22 +606,87 @@ mod tests {
     }
 
     #[test]
-    fn the_clock_runs_with_the_flow_so_a_slower_flow_waits_longer_in_steps() {
-        let mut fast = watch(1);
-        let mut slow = watch(1);
-        let (mut t_fast, mut t_slow) = (None, None);
-        for k in 0..=200u64 {
-            fast.observe(k * 10, 12.5, &[z(100.0)]);
-            slow.observe(k * 10, 6.25, &[z(100.0)]);
-            if t_fast.is_none() && fast.state() == ClogState::Clogged {
-                t_fast = Some(k * 10);
+    fn on_either_clock_a_slower_steady_flow_waits_longer_in_steps() {
+        for make in [watch, flow_clock_watch] {
+            let (mut fast, mut slow) = (make(1), make(1));
+            let (mut t_fast, mut t_slow) = (None, None);
+            for k in 0..=100u64 {
+                fast.observe(k * 10, 12.5, &[z(100.0)]);
+                slow.observe(k * 10, 6.25, &[z(100.0)]);
+                if t_fast.is_none() && fast.state() == ClogState::Clogged {
+                    t_fast = Some(k * 10);
+                }
+                if t_slow.is_none() && slow.state() == ClogState::Clogged {
+                    t_slow = Some(k * 10);
+                }
             }
-            if t_slow.is_none() && slow.state() == ClogState::Clogged {
-                t_slow = Some(k * 10);
-            }
+            // Window 3 t_c: 240 steps at Q = 12.5, 480 at 6.25 (V_c = 1000).
+            assert_eq!((t_fast, t_slow), (Some(240), Some(480)));
         }
-        assert_eq!(t_fast, Some(240));
-        assert_eq!(t_slow, Some(480));
+    }
+
+    /// Q = 12.5 for 100 steps, then falling linearly to 0 (a sealing plug) at step 300 and 0
+    /// after; one capsule sitting still in front of the opening.
+    fn sealing_plug(w: &mut ClogWatch) -> Vec<ClogRecord> {
+        (0..=200u64)
+            .map(|k| {
+                let step = k * 10;
+                let q = if step <= 100 {
+                    12.5
+                } else {
+                    (12.5 * (300.0 - step as f64) / 200.0).max(0.0)
+                };
+                w.observe(step, q, &[z(100.0)])
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_free_flow_clock_times_a_sealing_plug_at_the_flow_of_the_free_opening() {
+        let mut w = watch(1);
+        let records = sealing_plug(&mut w);
+        // τ = step · Q_free / V_c whatever Q does after its peak: 3 t_c at step 240.
+        assert_eq!(w.peak_flow(), Some(12.5));
+        assert_eq!(records[24].flow_throughs, 3.0);
+        assert_eq!(records[200].flow_throughs, 25.0);
+        let d = w.decision().expect("a sealed plug is decided");
+        assert_eq!((d.state, d.step, d.in_front), (ClogState::Clogged, 240, 1));
+        assert!(d.reason.contains("free-flow clock"), "{}", d.reason);
+    }
+
+    #[test]
+    fn the_flow_clock_slows_as_a_plug_seals_the_opening_and_stops_when_it_is_sealed() {
+        let mut w = flow_clock_watch(1);
+        let records = sealing_plug(&mut w);
+        // ∫Q dt: 1250 to step 100, then the triangle 12.5·200/2 = 1250: 2.5 t_c in all, which
+        // never reaches the window of 3 — the flow clock cannot decide a perfect seal.
+        assert_eq!(records[10].flow_throughs, 1.25);
+        assert!((records[30].flow_throughs - 2.5).abs() < 1e-12);
+        assert_eq!(records[200].flow_throughs, records[30].flow_throughs);
+        assert_eq!(w.state(), ClogState::Undecided);
+        assert_eq!(w.blockages().len(), 1);
+        // The peak is kept on either clock (for reports).
+        assert_eq!(w.peak_flow(), Some(12.5));
+    }
+
+    #[test]
+    fn the_free_flow_clock_follows_a_flow_that_is_still_developing() {
+        // Q = 0 at the record of step 0 (no flow computed yet), 6.25 at step 10, 12.5 from
+        // step 20 on: the clock runs at the peak so far, so τ(20) is the trapezoid of the rising
+        // flow, 0.125 t_c, and then grows by 1/8 per 10 steps — not stuck at a first Q of 0.
+        let mut w = watch(1);
+        let mut last = None;
+        for k in 0..=40u64 {
+            let q = (k as f64 * 6.25).min(12.5);
+            let r = w.observe(k * 10, q, &[z(100.0)]);
+            if k == 2 {
+                assert_eq!(r.flow_throughs, 0.125);
+            }
+            last = Some(r);
+        }
+        // Window 3 t_c: 0.125 + 23/8 = 3 at step 20 + 230 = 250.
+        assert_eq!(w.decision().map(|d| d.step), Some(250));
+        assert_eq!(last.map(|r| r.flow_throughs), Some(4.875));
     }
 
     #[test]
@@ -680,5 +802,34 @@ mod tests {
         assert_eq!(fresh.escape_steps(), &[None, Some(100)]);
         assert_eq!(fresh.flow_throughs(), old.flow_throughs());
         assert_eq!(fresh.since_progress(), old.since_progress());
+    }
+
+    #[test]
+    fn a_run_resumed_from_a_checkpoint_before_the_clock_choice_keeps_the_flow_clock() {
+        let mut old = flow_clock_watch(1);
+        old.front = [4.0, 12.0, 80.0];
+        old.observe(0, 12.5, &[z(100.0)]);
+        old.observe(100, 6.25, &[z(100.0)]);
+        // A checkpoint written before `clock` and `peak_flow` existed: it ran on the flow clock.
+        let mut json = serde_json::to_value(&old).unwrap();
+        let fields = json.as_object_mut().unwrap();
+        fields.remove("clock");
+        fields.remove("peak_flow");
+        fields["criterion"].as_object_mut().unwrap().remove("clock");
+        let saved: ClogWatch = serde_json::from_value(json).expect("an old checkpoint loads");
+        assert_eq!(saved.clock(), ClogClock::Flow);
+        // The scene (now free-flow by default) does not change the clock of the run …
+        let mut fresh = watch(1);
+        assert_eq!(fresh.restore_progress(&saved), Some(ClogClock::FreeFlow));
+        assert_eq!(fresh.clock(), ClogClock::Flow);
+        assert_eq!(fresh.criterion.clock, ClogClock::Flow);
+        assert_eq!(fresh.peak_flow(), None);
+        // … which goes on counting the flow that passes: 6.25·100/1000 more.
+        let r = fresh.observe(200, 6.25, &[z(100.0)]);
+        assert_eq!(r.flow_throughs, old.flow_throughs() + 0.625);
+        // A checkpoint on the clock the scene asks for restores without a word.
+        let mut same = watch(1);
+        assert_eq!(same.restore_progress(&watch(1)), None);
+        assert_eq!(same.clock(), ClogClock::FreeFlow);
     }
 }

@@ -172,7 +172,20 @@ enum Cmd {
         /// Depth of the entrance zone in capsule diameters (default: the scene's).
         #[arg(long)]
         entrance_depth: Option<f64>,
+        /// The flow rate of the clock t_c = V_c/Q: `free-flow` (the highest so far) or `flow`
+        /// (each record's); default: the clock the run counted on.
+        #[arg(long, value_enum)]
+        clock: Option<ClockArg>,
     },
+}
+
+/// `--clock` of `clogsim decide` (run.clog.clock).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ClockArg {
+    /// t_c at the highest flow rate so far (the free opening).
+    FreeFlow,
+    /// t_c at each record's flow rate.
+    Flow,
 }
 
 /// `--watch` of `clogsim decide` (run.clog.watch).
@@ -614,7 +627,16 @@ fn dispatch(cli: Cli) -> Result<()> {
             progress,
             watch,
             entrance_depth,
-        } => decide(&results, &window, blockage, progress, watch, entrance_depth),
+            clock,
+        } => decide(
+            &results,
+            &window,
+            blockage,
+            progress,
+            watch,
+            entrance_depth,
+            clock,
+        ),
         Cmd::Plot {
             results,
             out,
@@ -638,14 +660,24 @@ fn decide(
     progress: Option<f64>,
     watch: Option<WatchArg>,
     entrance_depth: Option<f64>,
+    clock: Option<ClockArg>,
 ) -> Result<()> {
     use coordinator::plot::read::Results;
-    use protocol::scene::ClogWatched;
+    use protocol::scene::{ClogClock, ClogWatched};
     let results = coordinator::plot::results_path(results)?;
     let file = Results::open(&results)?;
     let outcome = file.clog_outcome()?;
     let mut criterion = file.scene.run.clog.clone();
+    if let Some(c) = file.clog_clock()? {
+        criterion.clock = c;
+    }
     drop(file);
+    if let Some(c) = clock {
+        criterion.clock = match c {
+            ClockArg::FreeFlow => ClogClock::FreeFlow,
+            ClockArg::Flow => ClogClock::Flow,
+        };
+    }
     if let Some(b) = blockage {
         criterion.blockage = b;
     }
@@ -687,8 +719,15 @@ fn decide(
             .longest_still()
             .map(|(t, s)| format!("; longest stretch without progress {t:.2} t_c (at step {s})"))
             .unwrap_or_default();
+        let clock = match (c.clock, r.watch.peak_flow()) {
+            (ClogClock::FreeFlow, Some(peak)) => format!(
+                "free-flow clock (t_c = V_c/Q_free = {:.4e} steps)",
+                r.watch.opening_volume() / peak
+            ),
+            (other, _) => format!("{} clock", other.name()),
+        };
         println!(
-            "watch {}, progress {}·d, blockage {} t_c, window {w} t_c: {}{still}",
+            "{clock}, watch {}, progress {}·d, blockage {} t_c, window {w} t_c: {}{still}",
             match c.watch {
                 ClogWatched::Entrance => format!("entrance ({}·d deep)", c.entrance_depth),
                 ClogWatched::Upstream => "upstream".into(),

@@ -83,19 +83,19 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     assert_eq!(escapees.last(), Some(&2));
     assert_eq!(attr(&file, "clog_state"), "evacuated");
     // The criterion is stated beside its series: which capsules it watched, and from where.
-    let (watch, entrance_z) = {
+    let (watch, clock, entrance_z) = {
         let clogging = file.group("clogging").unwrap();
-        let watch: hdf5::types::VarLenUnicode = clogging
-            .attr("watch")
-            .and_then(|a| a.read_scalar())
-            .unwrap();
+        let text = |name: &str| -> hdf5::types::VarLenUnicode {
+            clogging.attr(name).and_then(|a| a.read_scalar()).unwrap()
+        };
         let entrance_z: f64 = clogging
             .attr("entrance_z")
             .and_then(|a| a.read_scalar())
             .unwrap();
-        (watch, entrance_z)
+        (text("watch"), text("clock"), entrance_z)
     };
     assert_eq!(watch.as_str(), "entrance");
+    assert_eq!(clock.as_str(), "free-flow");
     let scene = channel(20_000);
     let (k, caps) = (
         scene.geometry.constriction.as_ref().unwrap(),
@@ -301,6 +301,21 @@ fn criterion_replay_agrees(results: &std::path::Path, recorded: &RecordedClock, 
     all.watch = ClogWatched::Upstream;
     let upstream = replay(results, &all).unwrap_or_else(|e| panic!("replay: {e}"));
     assert_eq!(upstream.watch.evacuation_step(), Some(t_evac));
+    // On the flow clock the escapes are the same and τ counts the flow that passed: never
+    // more than on the free-flow clock, which runs at the highest flow rate so far.
+    let mut flow = scene.run.clog.clone();
+    flow.clock = protocol::scene::ClogClock::Flow;
+    let on_flow = replay(results, &flow).unwrap_or_else(|e| panic!("replay: {e}"));
+    assert_eq!(on_flow.watch.evacuation_step(), Some(t_evac));
+    assert!(
+        on_flow
+            .records
+            .iter()
+            .zip(&r.records)
+            .all(|(f, free)| f.flow_throughs <= free.flow_throughs * (1.0 + 1e-12)),
+        "the flow clock ran ahead of the free-flow clock"
+    );
+    assert!(on_flow.records.last().unwrap().flow_throughs > 0.0);
     // A criterion that is not one is named, with the field.
     let mut bad = scene.run.clog.clone();
     bad.window = -1.0;

@@ -71,7 +71,11 @@ fn an_observer_joining_mid_run_sees_what_the_results_file_records() {
         std::process::id(),
         "the coordinator runs in this test process"
     );
-    let mut samples: Vec<(ObservablesHeader, Vec<f64>)> = vec![(first, Vec::new())];
+    // (`first` is the header that found the run, without its payload: only the samples
+    // received below are compared with the results file — a run already running when the
+    // observer joined made `first` a Running header with no rows, which failed this test now
+    // and then on a loaded machine.)
+    let mut samples: Vec<(ObservablesHeader, Vec<f64>)> = Vec::new();
     let t = Instant::now();
     loop {
         assert!(t.elapsed() < Duration::from_secs(120), "run did not end");

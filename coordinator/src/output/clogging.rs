@@ -10,9 +10,12 @@
 //!   in flow-through times of the opening — every stretch without progress of at least
 //!   `run.clog.blockage` t_c; the ended ones are transient blockages;
 //! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64),
-//!   `watch` (string, `entrance` or `upstream`: the capsules watched for progress) and
-//!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`). A
-//!   file begun by a clogsim without the last two gets them when a newer one resumes it.
+//!   `watch` (string, `entrance` or `upstream`: the capsules watched for progress),
+//!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`) and
+//!   `clock` (string, `free-flow` or `flow`: the flow rate of t_c = V_c/Q that `flow_throughs`,
+//!   `since_progress` and the blockage lengths are counted in). A file begun by a clogsim
+//!   without the last three gets them when a newer one resumes it (`clock` = `flow` then: such
+//!   a run keeps the flow clock it began with).
 //!
 //! The decision itself (state, reason, step, T_evac) is written as root attributes by the run.
 //! Rows are appended `step` last, so after a crash `step` is the shortest dataset.
@@ -20,7 +23,7 @@
 use std::path::{Path, PathBuf};
 
 use hdf5::{Dataset, File, Group};
-use protocol::scene::ClogWatched;
+use protocol::scene::{ClogClock, ClogWatched};
 
 use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets, write_str_attr};
 use crate::clog::{Blockage, ClogRecord};
@@ -86,6 +89,8 @@ pub struct ClogLayout {
     pub watch: ClogWatched,
     /// Upstream end z of the entrance zone (Δx).
     pub entrance_z: f64,
+    /// The clock the run's τ is counted on.
+    pub clock: ClogClock,
 }
 
 impl ClogLayout {
@@ -116,6 +121,9 @@ impl ClogLayout {
         }
         if !has("watch") {
             write_str_attr(group, path, "watch", self.watch.name())?;
+        }
+        if !has("clock") {
+            write_str_attr(group, path, "clock", self.clock.name())?;
         }
         Ok(())
     }

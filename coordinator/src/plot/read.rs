@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use hdf5::types::{VarLenAscii, VarLenUnicode};
 use hdf5::{File, Location};
-use protocol::scene::{Scene, parse_scene};
+use protocol::scene::{ClogClock, Scene, parse_scene};
 
 use super::PlotError;
 
@@ -180,6 +180,34 @@ impl Results {
         let shape = ds.shape();
         let data = ds.read_raw::<T>().map_err(hdf5_err(path, &what))?;
         Ok(Some((data, shape)))
+    }
+
+    /// The clock the run counted its clog criterion on, from the attribute `clock` of
+    /// `/clogging`: `None` for a file without `/clogging` (no criterion ran), the flow clock
+    /// for one written by a clogsim older than the choice of clock (the only clock it had).
+    pub fn clog_clock(&self) -> Result<Option<ClogClock>, PlotError> {
+        let path = &self.path;
+        if !self.file.link_exists("clogging") {
+            return Ok(None);
+        }
+        let group = self
+            .file
+            .group("clogging")
+            .map_err(hdf5_err(path, "opening group /clogging"))?;
+        let name = string_attr(&group, "clock").map_err(hdf5_err(
+            path,
+            "reading the attribute `clock` of /clogging (a string)",
+        ))?;
+        match name {
+            None => Ok(Some(ClogClock::Flow)),
+            Some(n) => ClogClock::from_name(&n)
+                .map(Some)
+                .ok_or_else(|| PlotError::Invalid {
+                    path: path.clone(),
+                    item: "the attribute `clock` of /clogging".into(),
+                    problem: format!("is {n:?}; expected \"free-flow\" or \"flow\""),
+                }),
+        }
     }
 
     /// The clog-detection attributes; absent ones (or "nan") are `None`.

@@ -228,8 +228,12 @@ pub struct ClogSummary {
     pub escape_steps: Vec<Option<u64>>,
     /// Blockages: (start, end, length in t_c); end `None` if still blocked.
     pub blockages: Vec<(u64, Option<u64>, f64)>,
-    /// τ: flow-through times of the opening over the run.
+    /// τ: flow-through times of the opening over the run (on `clock`).
     pub flow_throughs: f64,
+    /// The clock of τ: `free-flow` or `flow` (docs/CLOGGING.md, "The clock").
+    pub clock: &'static str,
+    /// Q_free: the highest flow rate of the run (volume per step), if known.
+    pub peak_flow: Option<f64>,
 }
 
 /// Where the time of a run went, in seconds summed over all steps, as the participants measured
@@ -796,7 +800,16 @@ fn drive<S: iceoryx2::service::Service>(
     if let (Some(w), Some(b)) = (watch.as_mut(), resume)
         && let Some(saved) = &b.watch
     {
-        w.restore_progress(saved);
+        if let Some(asked) = w.restore_progress(saved) {
+            tracing::warn!(
+                "the scene asks for the {} clock of the clog criterion, but this run was started on the {} clock (docs/CLOGGING.md, \"The clock\"): it keeps the {} clock to its end; `clogsim decide {} --clock {}` replays its records on the other one",
+                asked.name(),
+                w.clock().name(),
+                w.clock().name(),
+                opts.out_dir.display(),
+                asked.name()
+            );
+        }
     }
     let mut clog_out = match &watch {
         Some(w) => {
@@ -811,6 +824,7 @@ fn drive<S: iceoryx2::service::Service>(
                 progress: c.progress,
                 watch: c.watch,
                 entrance_z: w.entrance_z().unwrap_or(f64::NAN),
+                clock: w.clock(),
             };
             Some(match resume {
                 Some(b) => crate::output::ClogOutput::reopen(results, b.step, &layout)?,
@@ -1213,6 +1227,8 @@ fn clog_summary(w: &ClogWatch) -> ClogSummary {
             .map(|b| (b.start_step, b.end_step, b.flow_throughs))
             .collect(),
         flow_throughs: w.flow_throughs(),
+        clock: w.clock().name(),
+        peak_flow: w.peak_flow(),
     }
 }
 

@@ -56,8 +56,13 @@ struct Summary<'a> {
     /// dN/dt over the middle half of the escapes (docs/CLOGGING.md), once ⌈3N/4⌉ escaped.
     escape_flux: Option<EscapeFlux>,
     blockages: Option<Vec<Blockage>>,
-    /// τ: flow-through times of the opening over the run.
+    /// τ: flow-through times of the opening over the run, on `clock`.
     flow_throughs: Option<f64>,
+    /// The clock of τ and of the window: `free-flow` or `flow` (docs/CLOGGING.md).
+    clock: Option<&'a str>,
+    /// Q_free, the highest flow rate of the run (volume per step); t_c on the free-flow clock
+    /// is V_c/Q_free. Absent for a run resumed from a checkpoint older than the clock.
+    peak_flow: Option<f64>,
     /// Largest |V − V₀|/V₀ of any capsule over the run.
     max_volume_drift: Option<f64>,
     /// Smallest gap within the repulsion range over the run (Δx; absent: never within δ₀).
@@ -131,6 +136,8 @@ pub fn write_summary(
                 .collect()
         }),
         flow_throughs: clog.map(|c| c.flow_throughs),
+        clock: clog.map(|c| c.clock),
+        peak_flow: clog.and_then(|c| c.peak_flow),
         max_volume_drift: ok.and_then(|s| s.health.map(|h| h.max_volume_drift)),
         min_gap: ok.and_then(|s| s.health.and_then(|h| h.min_gap)),
         width_ratio,

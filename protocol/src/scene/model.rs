@@ -332,9 +332,11 @@ impl RunControl {
 }
 
 /// The clog criterion (docs/CLOGGING.md). Time is measured in flow-through times of the
-/// opening, t_c = V_c/Q: V_c = D·H·L_obst is the volume of the opening and Q the flow rate the
-/// fluid reports, so one t_c has passed when the fluid volume that fills the opening has flowed
-/// through it (∫Q dt = V_c). A blockage is a stretch of time in which no capsule escaped and
+/// opening, t_c = V_c/Q: V_c = D·H·L_obst is the volume of the opening and Q a flow rate —
+/// by default (`clock = "free-flow"`) the highest flow rate the run has reported so far, the
+/// flow of the free opening; with `clock = "flow"` the flow rate the fluid reports now, so one
+/// t_c has passed when the fluid volume that fills the opening has flowed through it
+/// (∫Q dt = V_c). A blockage is a stretch of time in which no capsule escaped and
 /// no watched capsule (`watch`: those in front of the opening, by default) advanced its
 /// centroid by `progress`·d along z; it is a clog when it lasts `window` t_c, and transient if
 /// it clears before.
@@ -354,6 +356,9 @@ pub struct ClogCriterion {
     /// Which capsules' advance counts as progress (besides escapes).
     #[serde(default)]
     pub watch: ClogWatched,
+    /// Which flow rate Q sets the flow-through time t_c = V_c/Q of the clock.
+    #[serde(default)]
+    pub clock: ClogClock,
     /// Depth of the entrance zone in front of the opening, in capsule diameters d: with
     /// `watch = "entrance"` the capsules whose centroid z lies in
     /// [L_in − `entrance_depth`·d, z_exit) — the whole channel width, the opening included —
@@ -373,6 +378,7 @@ impl Default for ClogCriterion {
             blockage: default_blockage_window(),
             progress: default_clog_progress(),
             watch: ClogWatched::default(),
+            clock: ClogClock::default(),
             entrance_depth: default_entrance_depth(),
             stop_when_decided: true,
         }
@@ -416,6 +422,40 @@ impl ClogWatched {
             ClogWatched::Entrance => "entrance",
             ClogWatched::Upstream => "upstream",
         }
+    }
+}
+
+/// The flow rate whose flow-through time t_c = V_c/Q is the clock of the clog criterion
+/// (docs/CLOGGING.md, "The clock").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClogClock {
+    /// Q = the highest flow rate the run has reported so far: the flow through the free
+    /// opening, before capsules obstruct it. t_c is then a fixed time once the flow has
+    /// developed, and a blockage that nearly seals the opening is timed as long as one that
+    /// leaves it half open.
+    #[default]
+    FreeFlow,
+    /// Q = the flow rate reported at each record: τ = ∫Q dt / V_c counts the fluid volume that
+    /// passed. The clock slows as a blockage seals the opening, and stops for a perfect seal
+    /// (the only clock before 2026-12-18).
+    Flow,
+}
+
+impl ClogClock {
+    /// The name as written in scene files and results (`free-flow`, `flow`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ClogClock::FreeFlow => "free-flow",
+            ClogClock::Flow => "flow",
+        }
+    }
+
+    /// The clock of that name, if any.
+    pub fn from_name(name: &str) -> Option<ClogClock> {
+        [ClogClock::FreeFlow, ClogClock::Flow]
+            .into_iter()
+            .find(|c| c.name() == name)
     }
 }
 
