@@ -62,22 +62,34 @@ pub fn describe_scene(file: &str, scene: &Scene) -> String {
     out
 }
 
-/// A note when the scene drives harder than the paper but keeps a repulsion ε̄ below the
-/// paper's default scaled with the force: the load pressing membranes together grows with the
-/// driving force, and reports/stability.txt measured overlaps (negative gaps) at 10× the
-/// paper's force with ε̄ = 1e-4, none with 1e-3.
+/// Strongest drive, in units of the paper's body force, at which the default ε̄ was measured to
+/// keep every membrane apart (reports/stability.txt: the stiff capsules at D/d = 1.25, 10×).
+const MEASURED_FORCE_RATIO: f64 = 10.0;
+
+/// A note when the scene's repulsion ε̄ is weaker than measured to be safe: below the default
+/// (1e-4, the former default, let the paper's stiffest capsules overlap at the paper's force and
+/// at 10× it), or not scaled with a drive stronger than the 10× at which the default was
+/// measured (the load pressing membranes together grows with the driving force).
 fn repulsion_note(scene: &Scene) -> Option<String> {
     let c = scene.capsules.as_ref()?;
     let f = scene.fluid.body_force;
     let ratio = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt() / PAPER_FORCE;
-    let scaled = DEFAULT_REPULSION_STRENGTH * ratio;
-    (ratio > 1.5 && c.repulsion_strength < scaled).then(|| {
+    let eps = c.repulsion_strength;
+    if eps < DEFAULT_REPULSION_STRENGTH {
+        return Some(format!(
+            "note: capsules.repulsion_strength = {eps:e} is below the default {DEFAULT_REPULSION_STRENGTH:e}; \
+             1e-4 let membranes overlap at the paper's force (stiff capsules, Ca = 0.001, jammed at the \
+             D/d = 2 opening: reports/paper-runs/README.md) and at 10× it (D/d = 1.25: reports/stability.txt); \
+             watch the minimum gap (/capsules/health/min_gap) or set repulsion_strength = {DEFAULT_REPULSION_STRENGTH:e}\n"
+        ));
+    }
+    let scaled = DEFAULT_REPULSION_STRENGTH * ratio / MEASURED_FORCE_RATIO;
+    (ratio > 1.5 * MEASURED_FORCE_RATIO && eps < scaled).then(|| {
         format!(
-            "note: the body force is {ratio:.1}× the paper's but capsules.repulsion_strength = {:e} \
-             (the paper-force default is {DEFAULT_REPULSION_STRENGTH:e}); at 10× the paper's force 1e-4 let membranes overlap \
-             and 1e-3 did not (reports/stability.txt): consider repulsion_strength = {scaled:.1e}, \
-             scaled with the force\n",
-            c.repulsion_strength
+            "note: the body force is {ratio:.1}× the paper's, beyond the {MEASURED_FORCE_RATIO}× at which \
+             capsules.repulsion_strength = {DEFAULT_REPULSION_STRENGTH:e} was measured to keep membranes apart \
+             (reports/stability.txt), and the scene keeps {eps:e}: consider repulsion_strength = {scaled:.1e}, \
+             scaled with the force\n"
         )
     })
 }
@@ -94,18 +106,24 @@ mod tests {
     }
 
     #[test]
-    fn a_harder_drive_with_the_paper_repulsion_gets_a_note() {
-        // The paper's force and ε̄: nothing to say.
+    fn a_repulsion_weaker_than_measured_gets_a_note() {
+        // The paper's force with the default ε̄, and 10× the force with it: nothing to say.
         assert_eq!(repulsion_note(&paper_scene(&[])), None);
-        // 10× the force with the paper's ε̄: the note, with the scaled suggestion.
         let hard = paper_scene(&["fluid.body_force=[0.0, 0.0, 2.22e-5]"]);
-        let note = repulsion_note(&hard).unwrap();
-        assert!(note.contains("10.0×") && note.contains("1.0e-3"), "{note}");
-        assert!(describe_scene("paper.toml", &hard).contains(&note));
+        assert_eq!(repulsion_note(&hard), None);
+        // The former default at the paper's force: the note names the measured overlaps.
+        let weak = paper_scene(&["capsules.repulsion_strength=1e-4"]);
+        let note = repulsion_note(&weak).unwrap();
+        assert!(note.contains("1e-4") && note.contains("overlap"), "{note}");
+        assert!(describe_scene("paper.toml", &weak).contains(&note));
+        // 20× the force is beyond what was measured: the suggestion scales with it …
+        let harder = paper_scene(&["fluid.body_force=[0.0, 0.0, 4.44e-5]"]);
+        let note = repulsion_note(&harder).unwrap();
+        assert!(note.contains("20.0×") && note.contains("2.0e-3"), "{note}");
         // … and none once ε̄ is scaled.
         let scaled = paper_scene(&[
-            "fluid.body_force=[0.0, 0.0, 2.22e-5]",
-            "capsules.repulsion_strength=1e-3",
+            "fluid.body_force=[0.0, 0.0, 4.44e-5]",
+            "capsules.repulsion_strength=2e-3",
         ]);
         assert_eq!(repulsion_note(&scaled), None);
         // A pure-fluid scene has no repulsion.

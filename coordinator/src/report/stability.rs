@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use hdf5::File;
-use protocol::scene::{Scene, paper_scene};
+use protocol::scene::{FORMER_REPULSION_STRENGTH, Scene, paper_scene};
 use serde::Serialize;
 
 use crate::output::read_capsule_series;
@@ -47,7 +47,9 @@ pub struct StabilityCase {
 }
 
 /// The cases the issue asks for, the stiffest again at the paper's own force, and with a
-/// 10× stronger repulsion.
+/// 10× stronger repulsion. The first five keep ε̄ = 1e-4, the default when the table in
+/// reports/stability.txt was measured (2026-12-13), so that the report reproduces it; the last
+/// has the present default, 1e-3, which that table's overlap of the stiff case led to.
 pub fn default_cases() -> Vec<StabilityCase> {
     vec![
         StabilityCase {
@@ -57,7 +59,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: None,
+            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
         },
         StabilityCase {
             name: "soft-narrow",
@@ -66,7 +68,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: None,
+            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
         },
         StabilityCase {
             name: "opening-one-d",
@@ -75,7 +77,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: None,
+            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
         },
         StabilityCase {
             name: "packed-min-gap",
@@ -84,7 +86,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 0.1,
             region_z: [0.0, 60.0],
             force_factor: None,
-            repulsion_strength: None,
+            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
         },
         StabilityCase {
             name: "stiff-paper-force",
@@ -93,7 +95,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: Some(1.0),
-            repulsion_strength: None,
+            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
         },
         StabilityCase {
             name: "stiff-repulsion-1e-3",

@@ -244,9 +244,18 @@ fn default_bending_ratio() -> f64 {
 fn default_volume_modulus() -> f64 {
     1.0
 }
-/// Default ε̄ of `capsules.repulsion_strength`: measured to keep every gap positive at the
-/// paper's body force (reports/stability.txt); not enough under a 10× stronger drive.
-pub const DEFAULT_REPULSION_STRENGTH: f64 = 1.0e-4;
+/// Default ε̄ of `capsules.repulsion_strength` (SPEC.md §3: strong enough that no capsule
+/// overlaps another or a wall in any paper scene). 1e-3: it kept every gap positive where 1e-4
+/// did not — the stiff capsules (Ca = 0.001) jammed at the entrance of the paper's D/d = 2
+/// opening at the paper's force (reports/paper-runs/README.md), and the stiff capsules at
+/// D/d = 1.25 under a 10× stronger drive (reports/stability.txt). Until 2026-12-18 the default
+/// was 1e-4 ([`FORMER_REPULSION_STRENGTH`]).
+pub const DEFAULT_REPULSION_STRENGTH: f64 = 1.0e-3;
+
+/// The default ε̄ before 2026-12-18, kept by the paper runs made with it (their case files set
+/// it) and measured too weak for the paper's stiffest capsules (see
+/// [`DEFAULT_REPULSION_STRENGTH`]).
+pub const FORMER_REPULSION_STRENGTH: f64 = 1.0e-4;
 
 fn default_repulsion_strength() -> f64 {
     DEFAULT_REPULSION_STRENGTH
