@@ -1,6 +1,6 @@
 //! `clogsim check`: a scene's summary and its derived numbers (SPEC.md §1).
 
-use protocol::scene::{DEFAULT_REPULSION_STRENGTH, Derived, Scene};
+use protocol::scene::{DEFAULT_REPULSION_STRENGTH, Derived, FORMER_REPULSION_STRENGTH, Scene};
 
 use crate::report::PAPER_FORCE;
 
@@ -78,7 +78,7 @@ fn repulsion_note(scene: &Scene) -> Option<String> {
     if eps < DEFAULT_REPULSION_STRENGTH {
         return Some(format!(
             "note: capsules.repulsion_strength = {eps:e} is below the default {DEFAULT_REPULSION_STRENGTH:e}; \
-             1e-4 let membranes overlap at the paper's force (stiff capsules, Ca = 0.001, jammed at the \
+             {FORMER_REPULSION_STRENGTH:e} let membranes overlap at the paper's force (stiff capsules, Ca = 0.001, jammed at the \
              D/d = 2 opening: reports/paper-runs/README.md) and at 10× it (D/d = 1.25: reports/stability.txt); \
              watch the minimum gap (/capsules/health/min_gap) or set repulsion_strength = {DEFAULT_REPULSION_STRENGTH:e}\n"
         ));

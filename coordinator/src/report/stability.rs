@@ -42,8 +42,9 @@ pub struct StabilityCase {
     pub region_z: [f64; 2],
     /// Body force in units of the paper's; `None`: the report's `force_factor`.
     pub force_factor: Option<f64>,
-    /// Repulsion strength ε̄; `None`: the scene default.
-    pub repulsion_strength: Option<f64>,
+    /// Repulsion strength ε̄, stated by every case (not the scene default, which may change)
+    /// so that the report reproduces its table.
+    pub repulsion_strength: f64,
 }
 
 /// The cases the issue asks for, the stiffest again at the paper's own force, and with a
@@ -59,7 +60,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
+            repulsion_strength: FORMER_REPULSION_STRENGTH,
         },
         StabilityCase {
             name: "soft-narrow",
@@ -68,7 +69,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
+            repulsion_strength: FORMER_REPULSION_STRENGTH,
         },
         StabilityCase {
             name: "opening-one-d",
@@ -77,7 +78,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
+            repulsion_strength: FORMER_REPULSION_STRENGTH,
         },
         StabilityCase {
             name: "packed-min-gap",
@@ -86,7 +87,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 0.1,
             region_z: [0.0, 60.0],
             force_factor: None,
-            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
+            repulsion_strength: FORMER_REPULSION_STRENGTH,
         },
         StabilityCase {
             name: "stiff-paper-force",
@@ -95,7 +96,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: Some(1.0),
-            repulsion_strength: Some(FORMER_REPULSION_STRENGTH),
+            repulsion_strength: FORMER_REPULSION_STRENGTH,
         },
         StabilityCase {
             name: "stiff-repulsion-1e-3",
@@ -104,7 +105,7 @@ pub fn default_cases() -> Vec<StabilityCase> {
             start_gap: 1.0,
             region_z: [0.0, 100.0],
             force_factor: None,
-            repulsion_strength: Some(1e-3),
+            repulsion_strength: 1e-3,
         },
     ]
 }
@@ -173,9 +174,7 @@ pub fn case_scene(c: &StabilityCase, o: &StabilityOptions) -> Result<Scene, Stri
         caps.shear_modulus = Some(PAPER_CA_TO_SHEAR_MODULUS / c.capillary_number);
         caps.capillary_number = None;
         caps.placement.min_gap = c.start_gap;
-        if let Some(e) = c.repulsion_strength {
-            caps.repulsion_strength = e;
-        }
+        caps.repulsion_strength = c.repulsion_strength;
         caps.placement.region_z = Some(c.region_z);
     }
     protocol::scene::validate(&s)
