@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use protocol::discovery::list_runs;
+use protocol::discovery::{clog_clock_of_run, list_runs};
 use protocol::observables::{CAPSULE_COLUMNS, CapsuleColumn, ObservablesHeader, RunPhase};
 use protocol::services::{ServiceError, Side, make_node, observables_service};
 
@@ -30,6 +30,9 @@ pub struct Sighting {
     pub run_id: u64,
     /// The latest header and per-capsule rows.
     pub latest: Option<(ObservablesHeader, Vec<f64>)>,
+    /// The clock of its clog criterion (`free-flow`, `flow`: the unit of τ), from its
+    /// observables service; `None` without a criterion or from a clogsim that did not say.
+    pub clock: Option<String>,
 }
 
 impl Sighting {
@@ -104,7 +107,11 @@ pub fn find_runs(wait: Duration) -> Result<Vec<Sighting>, LiveError> {
     }
     Ok(subs
         .into_iter()
-        .map(|(run_id, _, latest)| Sighting { run_id, latest })
+        .map(|(run_id, _, latest)| Sighting {
+            run_id,
+            latest,
+            clock: clog_clock_of_run::<ipc::Service>(run_id).ok().flatten(),
+        })
         .collect())
 }
 
@@ -143,11 +150,12 @@ pub fn subscribe_by_scene(
     Ok(None)
 }
 
-/// One line about a run: step and limit, speed, ETA, phase and clog state, N(t), health.
-pub fn describe(h: &ObservablesHeader) -> String {
+/// One line about a run: step and limit, speed, ETA, phase and clog state, N(t), τ on
+/// `clock` (the run's clog clock, if known), health.
+pub fn describe(h: &ObservablesHeader, clock: Option<&str>) -> String {
     let mut line = progress(h);
     line += &format!("  {}", state_of(h));
-    line += &counts_and_health(h);
+    line += &counts_and_health(h, clock);
     line
 }
 
@@ -177,9 +185,10 @@ fn state_of(h: &ObservablesHeader) -> String {
     format!("{phase}, {clog}{blocked}")
 }
 
-/// N(t), capsules present, flow-throughs, health and flow rate, each after two spaces (empty
-/// for a pure-fluid run before its flow rate is known).
-fn counts_and_health(h: &ObservablesHeader) -> String {
+/// N(t), capsules present, flow-throughs (with the clock they are counted on, if known),
+/// health and flow rate, each after two spaces (empty for a pure-fluid run before its flow
+/// rate is known).
+fn counts_and_health(h: &ObservablesHeader, clock: Option<&str>) -> String {
     let mut line = String::new();
     if h.initial_capsules > 0 {
         line += &format!(
@@ -187,8 +196,9 @@ fn counts_and_health(h: &ObservablesHeader) -> String {
             h.escapees, h.initial_capsules, h.present
         );
         if h.flow_throughs.is_finite() {
+            let clock = clock.map_or_else(String::new, |c| format!(" {c}"));
             line += &format!(
-                "  τ = {:.2} t_c (still {:.2})",
+                "  τ = {:.2} t_c{clock} (still {:.2})",
                 h.flow_throughs, h.since_progress
             );
         }
@@ -260,7 +270,7 @@ pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
                 h.pid,
                 state_of(h),
                 progress(h),
-                counts_and_health(h)
+                counts_and_health(h, r.clock.as_deref())
             ),
             None => format!(
                 "{:016x}  {:<28}  {:>8}  {:<28}  no sample within {:.1} s\n",
@@ -362,6 +372,7 @@ pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), Live
     };
     let node = make_node::<ipc::Service>(&format!("clogsim-watch-{}", std::process::id()))?;
     let sub = subscribe(&node, run_id)?;
+    let clock = clog_clock_of_run::<ipc::Service>(run_id).ok().flatten();
     let tty = std::io::stderr().is_terminal();
     let started = Instant::now();
     let mut last_heard = Instant::now();
@@ -370,7 +381,12 @@ pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), Live
         if let Some((h, rows)) = newest(&sub)? {
             last_heard = Instant::now();
             pid = Some(h.pid);
-            let line = format!("{:016x} {}: {}", run_id, h.scene_name(), describe(&h));
+            let line = format!(
+                "{:016x} {}: {}",
+                run_id,
+                h.scene_name(),
+                describe(&h, clock.as_deref())
+            );
             if once {
                 println!("{line}");
                 if h.initial_capsules > 0 {
@@ -430,6 +446,8 @@ mod tests {
         h.escapees = 2;
         h.steps_per_second = 68.0;
         h.min_gap = 0.72;
+        h.flow_throughs = 2.97;
+        h.since_progress = 0.02;
         h
     }
 
@@ -440,6 +458,7 @@ mod tests {
             &[Sighting {
                 run_id: 0xabc,
                 latest: Some((h, Vec::new())),
+                clock: Some("free-flow".into()),
             }],
             Duration::from_millis(1),
         );
@@ -450,6 +469,10 @@ mod tests {
             row.contains("step 104000/3000000") && row.contains("N = 2/38  present 36"),
             "{table}"
         );
+        assert!(
+            row.contains("τ = 2.97 t_c free-flow (still 0.02)"),
+            "{table}"
+        );
         // The STATUS column starts where the header says.
         let status_at = table.find("STATUS").expect("header");
         assert!(row[status_at..].starts_with("step "), "{table}");
@@ -457,14 +480,18 @@ mod tests {
 
     #[test]
     fn watch_line_has_progress_state_and_counts_in_that_order() {
-        let line = describe(&running_capsule_run());
+        let line = describe(&running_capsule_run(), Some("flow"));
         let at = |s: &str| {
             line.find(s)
                 .unwrap_or_else(|| panic!("{s} missing in {line}"))
         };
         assert!(at("step 104000") < at("running, undecided (blocked)"));
         assert!(at("running, undecided") < at("N = 2/38"));
-        assert!(at("N = 2/38") < at("gap ≥ 0.72"));
+        assert!(at("N = 2/38") < at("τ = 2.97 t_c flow (still 0.02)"));
+        assert!(at("τ = 2.97") < at("gap ≥ 0.72"));
+        // A run that did not say which clock: τ without one.
+        let unknown = describe(&running_capsule_run(), None);
+        assert!(unknown.contains("τ = 2.97 t_c (still 0.02)"), "{unknown}");
         assert_eq!(line.matches("undecided").count(), 1, "{line}");
     }
 
@@ -476,6 +503,7 @@ mod tests {
                 ObservablesHeader::new(id, name, std::process::id(), 10),
                 Vec::new(),
             )),
+            clock: None,
         };
         let runs = [
             run(0xaa00, "paper-d1.25-ca0.001-seed1"),

@@ -229,7 +229,7 @@ enum ReportCmd {
         #[arg(long, default_value_t = 500)]
         status_interval: u64,
         /// Only these cases (stiff, soft-narrow, opening-one-d, packed-min-gap, stiff-paper-force,
-        /// stiff-repulsion-1e-3).
+        /// stiff-repulsion-1e-3, soft-narrow-1e-3, opening-one-d-1e-3, packed-min-gap-1e-3).
         #[arg(long, value_delimiter = ',')]
         cases: Vec<String>,
         /// Directory for each case's run output (kept).

@@ -132,7 +132,12 @@ def collect(proc: subprocess.Popen, timeout: float, log) -> tuple:
             if time.monotonic() > deadline:
                 fail("no observables service of the started clogsim appeared in time")
     log(f"found run {run.run_id} (scene {run.scene}, pid {run.pid}) at step {run.latest.step}, "
-        f"phase {run.latest.phase_name}")
+        f"phase {run.latest.phase_name}, clog clock {run.clock}")
+    # The demo has a clog criterion on the default clock: its observables say which, the unit
+    # of tau (docs/PROTOCOL.md, "Observables").
+    if run.clock != "free-flow":
+        fail(f"the observables of run {run.run_id} carry the clog clock {run.clock!r}, "
+             f"expected 'free-flow' (attribute {watch.CLOCK_ATTRIBUTE})")
 
     # Join mid-run: wait (with a first subscriber) until the run is past its first interval,
     # then attach a fresh one, which must be handed the current sample (history 1).

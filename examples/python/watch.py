@@ -52,6 +52,10 @@ else:
 
 PROTOCOL_VERSION = 4
 VERSION_ATTRIBUTE = "clogsim-protocol-version"
+# The clock of the run's clog criterion, the unit of tau (flow_throughs, since_progress):
+# "free-flow" or "flow". Only on the observables of runs with a clog criterion, and absent from
+# runs of a clogsim before 2026-12-21: never require it.
+CLOCK_ATTRIBUTE = "clogsim-clog-clock"
 ICEORYX2_VERSION = "0.10.0"
 MAGIC = 0x004D4953474F4C43  # "CLOGSIM\0" read as a little-endian u64
 KIND_OBSERVABLES = 11
@@ -319,6 +323,7 @@ class RunInfo:
     latest: Optional[Observation] = None
     node_pids: tuple = ()  # pids of the iceoryx2 nodes attached to the observables service
     error: Optional[str] = None
+    clock: Optional[str] = None  # clogsim-clog-clock attribute: the unit of tau, if known
 
     @property
     def pid(self) -> Optional[int]:
@@ -381,6 +386,7 @@ def scan_services() -> dict:
         if SERVICE_RE.match(name):
             run.has_observables = True
             run.version = _attribute(details, VERSION_ATTRIBUTE)
+            run.clock = _attribute(details, CLOCK_ATTRIBUTE)
             run.node_pids = _node_pids(details)
     return runs
 
@@ -634,8 +640,9 @@ def eta_seconds(obs: Observation) -> float:
     return max(0, obs.total_steps - obs.step) / sps
 
 
-def format_line(obs: Observation) -> str:
-    """One line per sample: step, speed, ETA, phase, clog state, N(t)/N0, tau, drift, gap, Q."""
+def format_line(obs: Observation, clock: Optional[str] = None) -> str:
+    """One line per sample: step, speed, ETA, phase, clog state, N(t)/N0, tau (with the clock
+    it is counted on, RunInfo.clock, if known), drift, gap, Q."""
     width = len(str(obs.total_steps))
     pct = 100.0 * obs.step / obs.total_steps if obs.total_steps else math.nan
     state = obs.clog_name + (" BLOCKED" if obs.blocked else "")
@@ -644,7 +651,7 @@ def format_line(obs: Observation) -> str:
             f"  {_num(obs.steps_per_second, '7.1f'):>7} steps/s  ETA {eta:>8}"
             f"  {obs.phase_name:<11} {state:<10}"
             f"  N {obs.escapees}/{obs.initial_capsules}"
-            f"  τ {_num(obs.flow_throughs, '.3f')}"
+            f"  τ {_num(obs.flow_throughs, '.3f')}{' ' + clock if clock else ''}"
             f"  |ΔV|/V0 {_num(obs.max_volume_drift, '.2e')}"
             f"  gap {_num(obs.min_gap, '.3f')}"
             f"  Q {_num(obs.flow_rate, '.4g')}")
@@ -803,7 +810,8 @@ def parse_args(argv):
 def _list(runs: list, as_json: bool):
     if as_json:
         for r in runs:
-            d = {"run_id": r.run_id, "protocol_version": r.version, "error": r.error,
+            d = {"run_id": r.run_id, "protocol_version": r.version, "clog_clock": r.clock,
+                 "error": r.error,
                  "sample": None if r.latest is None else
                  {k: v for k, v in r.latest.to_json().items() if k != "capsules"}}
             _print(json.dumps(d, allow_nan=False, ensure_ascii=False))
@@ -811,7 +819,7 @@ def _list(runs: list, as_json: bool):
         _print(format_run_list(runs))
 
 
-def run_follow(run_id: str, args) -> int:
+def run_follow(run_id: str, args, clock: Optional[str] = None) -> int:
     plot = NPlot(args.plot, args.live, args.plot_every) if (args.plot or args.live) else None
     watcher = Watcher(run_id)
     last = None
@@ -824,7 +832,7 @@ def run_follow(run_id: str, args) -> int:
                 _print(json_line(last))
             else:
                 _print(format_summary(last))
-                _print(format_line(last))
+                _print(format_line(last, clock))
                 _print(format_table(last))
             return 0
         first = True
@@ -835,7 +843,7 @@ def run_follow(run_id: str, args) -> int:
                        f"{obs.pid}, {obs.total_steps} steps, N0 = {obs.initial_capsules}); "
                        f"Ctrl-C stops watching, not the run")
             first = False
-            _print(json_line(obs) if args.json else format_line(obs))
+            _print(json_line(obs) if args.json else format_line(obs, clock))
             if plot:
                 plot.add(obs)
         msg = f"run {last.run_id} {last.phase_name} at step {last.step}: {last.clog_name}, " \
@@ -904,7 +912,7 @@ def main(argv=None) -> int:
                                  f"{who}") from None
             if run.error is not None:
                 raise WatchError(run.error)
-        return run_follow(run.run_id, args)
+        return run_follow(run.run_id, args, run.clock)
     except WatchError as e:  # includes RunEnded
         _err(str(e))
         return 1

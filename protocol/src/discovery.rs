@@ -1,11 +1,12 @@
 //! Finding the runs on this machine from iceoryx2's list of services: every run has a
-//! `clogsim/<run id>/observables` service, and each of its services carries the protocol
-//! version it speaks as an attribute.
+//! `clogsim/<run id>/observables` service, each of its services carries the protocol
+//! version it speaks as an attribute, and the observables of a run with a clog criterion also
+//! the clock of that criterion.
 
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::AttributeKey;
 
-use crate::services::{PROTOCOL_ATTRIBUTE, ServiceError, ServiceNames};
+use crate::services::{CLOG_CLOCK_ATTRIBUTE, PROTOCOL_ATTRIBUTE, ServiceError, ServiceNames};
 
 /// The run id in a service name `clogsim/<16 hex digits>/<suffix>`, if it is one.
 pub fn run_id_of(service_name: &str, suffix: &str) -> Option<u64> {
@@ -43,28 +44,53 @@ pub fn list_runs<S: iceoryx2::service::Service>() -> Result<Vec<u64>, ServiceErr
 pub fn protocol_version_of_run<S: iceoryx2::service::Service>(
     run_id: u64,
 ) -> Result<Option<String>, ServiceError> {
-    let scene = ServiceNames::new(run_id).scene();
-    let key = AttributeKey::try_from(PROTOCOL_ATTRIBUTE).map_err(|e| ServiceError::Iceoryx {
-        service: scene.clone(),
+    Ok(
+        attribute_of_service::<S>(&ServiceNames::new(run_id).scene(), PROTOCOL_ATTRIBUTE)?
+            .map(|v| v.unwrap_or_else(|| "none".to_owned())),
+    )
+}
+
+/// The clock of run `run_id`'s clog criterion (`free-flow` or `flow`: the unit of τ in its
+/// observables), from the [`CLOG_CLOCK_ATTRIBUTE`] of its `observables` service; `None` if the
+/// run is not on this machine, has no clog criterion, or was started by a clogsim that did not
+/// publish the attribute.
+pub fn clog_clock_of_run<S: iceoryx2::service::Service>(
+    run_id: u64,
+) -> Result<Option<String>, ServiceError> {
+    Ok(attribute_of_service::<S>(
+        &ServiceNames::new(run_id).observables(),
+        CLOG_CLOCK_ATTRIBUTE,
+    )?
+    .flatten())
+}
+
+/// The first value of attribute `key` of the service named `service`: `None` if no such
+/// service is listed, `Some(None)` if it is listed without that attribute.
+fn attribute_of_service<S: iceoryx2::service::Service>(
+    service: &str,
+    key: &str,
+) -> Result<Option<Option<String>>, ServiceError> {
+    let key = AttributeKey::try_from(key).map_err(|e| ServiceError::Iceoryx {
+        service: service.to_owned(),
         action: "naming the attribute",
         detail: format!("{e:?}"),
     })?;
     let mut found = None;
     S::list(&Config::default(), |details| {
-        if details.static_details.name().as_str() == scene {
+        if details.static_details.name().as_str() == service {
             found = Some(
                 details
                     .static_details
                     .attributes()
                     .key_value(&key, 0)
-                    .map_or_else(|| "none".to_owned(), |v| v.to_string()),
+                    .map(|v| v.to_string()),
             );
             return CallbackProgression::Stop;
         }
         CallbackProgression::Continue
     })
     .map_err(|e| ServiceError::Iceoryx {
-        service: scene.clone(),
+        service: service.to_owned(),
         action: "list",
         detail: format!("{e:?}"),
     })?;
@@ -116,5 +142,26 @@ mod tests {
             protocol_version_of_run::<ipc::Service>(run_id ^ 1).unwrap(),
             None
         );
+        // Made by `observables_service`, the service has no clock: a pure-fluid run.
+        assert_eq!(clog_clock_of_run::<ipc::Service>(run_id).unwrap(), None);
+    }
+
+    #[test]
+    fn the_clock_of_a_runs_clog_criterion_is_listed_and_observers_open_without_it() {
+        use crate::services::{Side, create_observables_service, make_node, observables_service};
+        let run_id = 0xc10c_0000_0000_0000 | u64::from(std::process::id());
+        let node = make_node::<ipc::Service>("discovery-clock-test").unwrap();
+        let _obs = create_observables_service(&node, run_id, Some("flow")).unwrap();
+        assert_eq!(
+            clog_clock_of_run::<ipc::Service>(run_id)
+                .unwrap()
+                .as_deref(),
+            Some("flow")
+        );
+        assert_eq!(clog_clock_of_run::<ipc::Service>(run_id ^ 1).unwrap(), None);
+        // An observer requires only the protocol version, so it opens a run with a clock (and
+        // one started before the attribute existed) alike.
+        let observer = make_node::<ipc::Service>("discovery-clock-observer").unwrap();
+        observables_service(&observer, run_id, Side::Open).unwrap();
     }
 }

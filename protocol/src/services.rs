@@ -18,6 +18,13 @@ use crate::observables::ObservablesHeader;
 /// Attribute key carrying the protocol version on every service.
 pub const PROTOCOL_ATTRIBUTE: &str = "clogsim-protocol-version";
 
+/// Attribute key of a run's `observables` service naming the clock of the clog criterion,
+/// the unit of the header's `flow_throughs` (τ) and `since_progress`: `free-flow` (t_c at the
+/// highest flow rate so far) or `flow` (t_c at each record's flow rate), docs/CLOGGING.md
+/// "The clock". Only runs with a clog criterion (capsules and a constriction) carry it, and
+/// observers must not require it (runs of clogsim before 2026-12-21 lack it).
+pub const CLOG_CLOCK_ATTRIBUTE: &str = "clogsim-clog-clock";
+
 /// Event id: "a message is waiting for you".
 pub const EVENT_MESSAGE: usize = 1;
 
@@ -465,7 +472,7 @@ pub const MAX_OBSERVERS: usize = 16;
 /// The live observables of a run (docs/PROTOCOL.md, "Observables"): created by the
 /// coordinator, opened by observers. History 1 (a late joiner gets the latest sample at once),
 /// a buffer of 16 samples per observer with safe overflow (the oldest is dropped, the
-/// publisher never waits).
+/// publisher never waits). Opening requires only the protocol version.
 pub fn observables_service<S: iceoryx2::service::Service>(
     node: &Node<S>,
     run_id: u64,
@@ -476,16 +483,45 @@ pub fn observables_service<S: iceoryx2::service::Service>(
         node,
         side,
         names.observables(),
-        |b: iceoryx2::service::builder::Builder<S>| b
-            .publish_subscribe::<[f64]>()
-            .user_header::<ObservablesHeader>()
-            .max_publishers(1)
-            .max_subscribers(MAX_OBSERVERS)
-            .history_size(1)
-            .subscriber_max_buffer_size(16)
-            .subscriber_max_borrowed_samples(2)
-            .enable_safe_overflow(true)
+        observables_builder::<S>
     ))
+}
+
+/// Creates the observables service of run `run_id` (the coordinator), carrying besides the
+/// protocol version the clock of its clog criterion, if it has one, as
+/// [`CLOG_CLOCK_ATTRIBUTE`] = `clock` (`free-flow` or `flow`).
+pub fn create_observables_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    run_id: u64,
+    clock: Option<&str>,
+) -> Result<PubSub<S, [f64], ObservablesHeader>, ServiceError> {
+    let n = ServiceNames::new(run_id).observables();
+    let mut spec = specifier().map_err(fail(&n, "defining attributes"))?;
+    if let Some(clock) = clock {
+        let key = AttributeKey::try_from(CLOG_CLOCK_ATTRIBUTE)
+            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
+        let value = AttributeValue::try_from(clock)
+            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
+        spec = spec
+            .define(&key, &value)
+            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
+    }
+    observables_builder(node.service_builder(&name(&n)?))
+        .create_with_attributes(&spec)
+        .map_err(|e| fail(&n, "create")(format!("{e:?}")))
+}
+
+fn observables_builder<S: iceoryx2::service::Service>(
+    b: iceoryx2::service::builder::Builder<S>,
+) -> iceoryx2::service::builder::publish_subscribe::Builder<[f64], ObservablesHeader, S> {
+    b.publish_subscribe::<[f64]>()
+        .user_header::<ObservablesHeader>()
+        .max_publishers(1)
+        .max_subscribers(MAX_OBSERVERS)
+        .history_size(1)
+        .subscriber_max_buffer_size(16)
+        .subscriber_max_borrowed_samples(2)
+        .enable_safe_overflow(true)
 }
 
 /// A node with the default configuration (no config file lookup, no warning) named `name`.

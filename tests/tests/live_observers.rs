@@ -64,6 +64,14 @@ fn an_observer_joining_mid_run_sees_what_the_results_file_records() {
     let node = make_node::<ipc::Service>("observer-test").unwrap();
     let (run_id, sub, first) = observe(&node, &name);
     assert_eq!(first.header.run_id, run_id);
+    // The unit of τ in the header: the clock of the scene's clog criterion, as an attribute of
+    // the observables service.
+    assert_eq!(
+        protocol::discovery::clog_clock_of_run::<ipc::Service>(run_id)
+            .unwrap()
+            .as_deref(),
+        Some("free-flow")
+    );
     assert_eq!(first.initial_capsules, 2);
     assert_eq!(first.columns as usize, CAPSULE_COLUMNS);
     assert_eq!(
@@ -400,6 +408,10 @@ fn clogsim_ps_lists_a_run_and_watch_follows_it_to_the_end() {
     assert!(
         last.contains("step 12000/12000") && last.contains("finished"),
         "{last}"
+    );
+    assert!(
+        last.contains(" t_c free-flow (still "),
+        "clock of τ: {last}"
     );
     assert!(child.wait().unwrap().success());
 }

@@ -47,10 +47,12 @@ pub struct StabilityCase {
     pub repulsion_strength: f64,
 }
 
-/// The cases the issue asks for, the stiffest again at the paper's own force, and with a
-/// 10× stronger repulsion. The first five keep ε̄ = 1e-4, the default when the table in
-/// reports/stability.txt was measured (2026-12-13), so that the report reproduces it; the last
-/// has the present default, 1e-3, which that table's overlap of the stiff case led to.
+/// The cases the issue asks for, the stiffest again at the paper's own force, and the four
+/// extreme cases again with a 10× stronger repulsion. The first five keep ε̄ = 1e-4, the
+/// default when the table in reports/stability.txt was measured (2026-12-13), so that the
+/// report reproduces it; the last four (`*-1e-3`) have the present default, 1e-3, which that
+/// table's overlap of the stiff case led to, so that every extreme case is also measured with
+/// the repulsion a scene gets when it does not set one.
 pub fn default_cases() -> Vec<StabilityCase> {
     vec![
         StabilityCase {
@@ -104,6 +106,33 @@ pub fn default_cases() -> Vec<StabilityCase> {
             capillary_number: 0.001,
             start_gap: 1.0,
             region_z: [0.0, 100.0],
+            force_factor: None,
+            repulsion_strength: 1e-3,
+        },
+        StabilityCase {
+            name: "soft-narrow-1e-3",
+            width_ratio: 1.25,
+            capillary_number: 0.1,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+            repulsion_strength: 1e-3,
+        },
+        StabilityCase {
+            name: "opening-one-d-1e-3",
+            width_ratio: 1.0,
+            capillary_number: 0.01,
+            start_gap: 1.0,
+            region_z: [0.0, 100.0],
+            force_factor: None,
+            repulsion_strength: 1e-3,
+        },
+        StabilityCase {
+            name: "packed-min-gap-1e-3",
+            width_ratio: 2.25,
+            capillary_number: 0.01,
+            start_gap: 0.1,
+            region_z: [0.0, 60.0],
             force_factor: None,
             repulsion_strength: 1e-3,
         },

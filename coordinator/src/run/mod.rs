@@ -653,6 +653,12 @@ fn supervise<S: iceoryx2::service::Service>(
         Some(_) => Some(MembraneLink::<S>::create(&node, run_id)?),
         None => None,
     };
+    // The clock τ runs on: the scene's, or for a resumed run the one it began with.
+    let clog_clock = ClogWatch::for_scene(scene).map(|w| {
+        resume
+            .and_then(|b| b.watch.as_ref())
+            .map_or(w.clock(), ClogWatch::clock)
+    });
     let mut observables = ObservablesPort::<S>::create(
         &node,
         run_id,
@@ -660,6 +666,7 @@ fn supervise<S: iceoryx2::service::Service>(
         scene.capsules.as_ref().map_or(0, |c| c.count),
         scene.run.steps,
         scene.run.observables_every(),
+        clog_clock,
     )?;
     if scene.capsules.is_some() {
         observables.header.clog = ClogCode::Undecided as u32;

@@ -16,7 +16,8 @@ use iceoryx2::prelude::*;
 use membrane_proc::observables::CapsuleObservables;
 use protocol::messages::MembraneStatus;
 use protocol::observables::{CAPSULE_COLUMNS, ClogCode, ObservablesHeader, RunPhase};
-use protocol::services::{ServiceError, Side, observables_service};
+use protocol::scene::ClogClock;
+use protocol::services::{ServiceError, create_observables_service};
 
 use super::RunError;
 use crate::clog::{ClogState, ClogWatch};
@@ -89,7 +90,9 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
     }
 
     /// Creates the observables service of run `run_id` for a scene named `scene` with
-    /// `capsules` capsules (rows), sampled every `every` steps (0: only the start and the end).
+    /// `capsules` capsules (rows), sampled every `every` steps (0: only the start and the end);
+    /// `clock`, the clock of the run's clog criterion if it has one, is published as the
+    /// service's `clogsim-clog-clock` attribute (the unit of τ in the header).
     pub fn create(
         node: &Node<S>,
         run_id: u64,
@@ -97,8 +100,9 @@ impl<S: iceoryx2::service::Service> ObservablesPort<S> {
         capsules: usize,
         total_steps: u64,
         every: u64,
+        clock: Option<ClogClock>,
     ) -> Result<ObservablesPort<S>, RunError> {
-        let service = observables_service(node, run_id, Side::Create)?;
+        let service = create_observables_service(node, run_id, clock.map(ClogClock::name))?;
         let len = capsules * CAPSULE_COLUMNS;
         let publisher = service
             .publisher_builder()
