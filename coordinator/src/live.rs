@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use protocol::discovery::{clog_clock_of_run, list_runs};
+use protocol::discovery::{list_runs, list_runs_with_clocks};
 use protocol::observables::{CAPSULE_COLUMNS, CapsuleColumn, ObservablesHeader, RunPhase};
 use protocol::services::{ServiceError, Side, make_node, observables_service};
 
@@ -87,30 +87,30 @@ pub fn find_runs(wait: Duration) -> Result<Vec<Sighting>, LiveError> {
     let node = make_node::<ipc::Service>(&format!("clogsim-observer-{}", std::process::id()))?;
     node.try_cleanup_dead_nodes();
     let mut subs = Vec::new();
-    for id in list_runs::<ipc::Service>()? {
+    for (id, clock) in list_runs_with_clocks::<ipc::Service>()? {
         // A run may end between listing and opening: skip it.
         if let Ok(s) = subscribe(&node, id) {
-            subs.push((id, s, None));
+            subs.push((id, clock, s, None));
         }
     }
     let deadline = Instant::now() + wait;
     loop {
-        for (_, sub, latest) in subs.iter_mut() {
+        for (_, _, sub, latest) in subs.iter_mut() {
             if let Some(s) = newest(sub)? {
                 *latest = Some(s);
             }
         }
-        if subs.iter().all(|(_, _, l)| l.is_some()) || Instant::now() >= deadline {
+        if subs.iter().all(|(_, _, _, l)| l.is_some()) || Instant::now() >= deadline {
             break;
         }
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok(subs
         .into_iter()
-        .map(|(run_id, _, latest)| Sighting {
+        .map(|(run_id, clock, _, latest)| Sighting {
             run_id,
             latest,
-            clock: clog_clock_of_run::<ipc::Service>(run_id).ok().flatten(),
+            clock,
         })
         .collect())
 }
@@ -293,7 +293,7 @@ pub fn format_runs(runs: &[Sighting], wait: Duration) -> String {
 
 /// Picks the run `which` names among the live ones — a run id prefix or a scene name, else the
 /// beginning of a scene name; without `which`, the only one.
-fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
+fn pick<'a>(runs: &'a [Sighting], which: Option<&str>) -> Result<&'a Sighting, LiveError> {
     let alive: Vec<&Sighting> = runs.iter().filter(|r| r.alive()).collect();
     let list = || {
         alive
@@ -331,7 +331,7 @@ fn pick(runs: &[Sighting], which: Option<&str>) -> Result<u64, LiveError> {
         }
     };
     match (chosen.as_slice(), which) {
-        ([one], _) => Ok(one.run_id),
+        ([one], _) => Ok(one),
         ([], _) if alive.is_empty() => Err(LiveError::NotFound(
             "no clogsim simulation is running on this machine (start one with `clogsim run SCENE`)"
                 .into(),
@@ -355,24 +355,25 @@ pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), Live
     // A named run may not have handed over its first sample yet (a loaded machine): look again
     // until `wait` has passed.
     let deadline = Instant::now() + wait;
-    let run_id = loop {
+    // The run, and the clock of its clog criterion as the listing gave it.
+    let (run_id, clock) = loop {
         let runs = find_runs(Duration::from_millis(500))?;
         if which.is_none() {
             if !once {
                 // Without a run named: the list first, then the run if it is the only one.
                 print!("{}", format_runs(&runs, Duration::from_millis(500)));
             }
-            break pick(&runs, None)?;
+            let r = pick(&runs, None)?;
+            break (r.run_id, r.clock.clone());
         }
         match pick(&runs, which) {
-            Ok(id) => break id,
+            Ok(r) => break (r.run_id, r.clock.clone()),
             Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(200)),
             Err(e) => return Err(e),
         }
     };
     let node = make_node::<ipc::Service>(&format!("clogsim-watch-{}", std::process::id()))?;
     let sub = subscribe(&node, run_id)?;
-    let clock = clog_clock_of_run::<ipc::Service>(run_id).ok().flatten();
     let tty = std::io::stderr().is_terminal();
     let started = Instant::now();
     let mut last_heard = Instant::now();
@@ -510,19 +511,16 @@ mod tests {
             run(0xbb00, "paper-d3.25-ca0.1-seed1"),
             run(0xcc00, "paper"),
         ];
-        assert_eq!(pick(&runs, Some("paper-d1.25")).ok(), Some(0xaa00));
-        assert_eq!(
-            pick(&runs, Some("paper-d3.25-ca0.1-seed1")).ok(),
-            Some(0xbb00)
-        );
+        // The id of the run picked by `which`, or the error.
+        let picked = |which: &str| pick(&runs, Some(which)).map(|r| r.run_id);
+        assert_eq!(picked("paper-d1.25").ok(), Some(0xaa00));
+        assert_eq!(picked("paper-d3.25-ca0.1-seed1").ok(), Some(0xbb00));
         // A whole name wins over longer names it begins.
-        assert_eq!(pick(&runs, Some("paper")).ok(), Some(0xcc00));
-        assert_eq!(pick(&runs, Some("000000000000BB")).ok(), Some(0xbb00));
-        let e = pick(&runs, Some("paper-d"))
-            .expect_err("two match")
-            .to_string();
+        assert_eq!(picked("paper").ok(), Some(0xcc00));
+        assert_eq!(picked("000000000000BB").ok(), Some(0xbb00));
+        let e = picked("paper-d").expect_err("two match").to_string();
         assert!(e.contains("several"), "{e}");
-        let e = pick(&runs, Some("demo")).expect_err("none").to_string();
+        let e = picked("demo").expect_err("none").to_string();
         assert!(e.contains("no running simulation matches `demo`"), "{e}");
     }
 }

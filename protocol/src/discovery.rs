@@ -22,10 +22,31 @@ pub fn run_id_of(service_name: &str, suffix: &str) -> Option<u64> {
 /// crashed may leave its services behind until the next `clogsim` node cleans them up; check
 /// the publisher's pid in the observables before trusting that a run is alive.)
 pub fn list_runs<S: iceoryx2::service::Service>() -> Result<Vec<u64>, ServiceError> {
+    Ok(list_runs_with_clocks::<S>()?
+        .into_iter()
+        .map(|(id, _)| id)
+        .collect())
+}
+
+/// [`list_runs`], each run with the clock of its clog criterion read from the same listing
+/// (see [`clog_clock_of_run`]; `None` for a run without one).
+pub fn list_runs_with_clocks<S: iceoryx2::service::Service>()
+-> Result<Vec<(u64, Option<String>)>, ServiceError> {
+    let clock_key =
+        AttributeKey::try_from(CLOG_CLOCK_ATTRIBUTE).map_err(|e| ServiceError::Iceoryx {
+            service: "clogsim/*/observables".into(),
+            action: "naming the attribute",
+            detail: format!("{e:?}"),
+        })?;
     let mut runs = Vec::new();
     S::list(&Config::default(), |details| {
-        if let Some(id) = run_id_of(details.static_details.name().as_str(), "observables") {
-            runs.push(id);
+        let s = &details.static_details;
+        if let Some(id) = run_id_of(s.name().as_str(), "observables") {
+            let clock = s
+                .attributes()
+                .key_value(&clock_key, 0)
+                .map(|v| v.to_string());
+            runs.push((id, clock));
         }
         CallbackProgression::Continue
     })
@@ -34,8 +55,8 @@ pub fn list_runs<S: iceoryx2::service::Service>() -> Result<Vec<u64>, ServiceErr
         action: "list",
         detail: format!("{e:?}"),
     })?;
-    runs.sort_unstable();
-    runs.dedup();
+    runs.sort_unstable_by_key(|(id, _)| *id);
+    runs.dedup_by_key(|(id, _)| *id);
     Ok(runs)
 }
 
@@ -159,6 +180,11 @@ mod tests {
             Some("flow")
         );
         assert_eq!(clog_clock_of_run::<ipc::Service>(run_id ^ 1).unwrap(), None);
+        assert!(
+            list_runs_with_clocks::<ipc::Service>()
+                .unwrap()
+                .contains(&(run_id, Some("flow".to_owned())))
+        );
         // An observer requires only the protocol version, so it opens a run with a clock (and
         // one started before the attribute existed) alike.
         let observer = make_node::<ipc::Service>("discovery-clock-observer").unwrap();

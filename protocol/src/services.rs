@@ -157,9 +157,19 @@ fn value() -> Result<AttributeValue, String> {
     AttributeValue::try_from(PROTOCOL_VERSION.to_string().as_str()).map_err(|e| format!("{e:?}"))
 }
 fn specifier() -> Result<AttributeSpecifier, String> {
-    AttributeSpecifier::new()
+    specifier_with(None)
+}
+/// The protocol version and, if given, one more attribute `(key, value)`.
+fn specifier_with(extra: Option<(&str, &str)>) -> Result<AttributeSpecifier, String> {
+    let spec = AttributeSpecifier::new()
         .define(&key()?, &value()?)
-        .map_err(|e| format!("{e:?}"))
+        .map_err(|e| format!("{e:?}"))?;
+    let Some((k, v)) = extra else {
+        return Ok(spec);
+    };
+    let k = AttributeKey::try_from(k).map_err(|e| format!("{e:?}"))?;
+    let v = AttributeValue::try_from(v).map_err(|e| format!("{e:?}"))?;
+    spec.define(&k, &v).map_err(|e| format!("{e:?}"))
 }
 fn verifier() -> Result<AttributeVerifier, String> {
     AttributeVerifier::new()
@@ -496,16 +506,8 @@ pub fn create_observables_service<S: iceoryx2::service::Service>(
     clock: Option<&str>,
 ) -> Result<PubSub<S, [f64], ObservablesHeader>, ServiceError> {
     let n = ServiceNames::new(run_id).observables();
-    let mut spec = specifier().map_err(fail(&n, "defining attributes"))?;
-    if let Some(clock) = clock {
-        let key = AttributeKey::try_from(CLOG_CLOCK_ATTRIBUTE)
-            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
-        let value = AttributeValue::try_from(clock)
-            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
-        spec = spec
-            .define(&key, &value)
-            .map_err(|e| fail(&n, "defining attributes")(format!("{e:?}")))?;
-    }
+    let spec = specifier_with(clock.map(|c| (CLOG_CLOCK_ATTRIBUTE, c)))
+        .map_err(fail(&n, "defining attributes"))?;
     observables_builder(node.service_builder(&name(&n)?))
         .create_with_attributes(&spec)
         .map_err(|e| fail(&n, "create")(format!("{e:?}")))

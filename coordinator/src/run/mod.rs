@@ -653,12 +653,23 @@ fn supervise<S: iceoryx2::service::Service>(
         Some(_) => Some(MembraneLink::<S>::create(&node, run_id)?),
         None => None,
     };
-    // The clock τ runs on: the scene's, or for a resumed run the one it began with.
-    let clog_clock = ClogWatch::for_scene(scene).map(|w| {
-        resume
-            .and_then(|b| b.watch.as_ref())
-            .map_or(w.clock(), ClogWatch::clock)
-    });
+    // The clog criterion (scenes with capsules and a constriction), restored for a resumed run
+    // before the observables are created: they name the clock it keeps.
+    let mut watch = ClogWatch::for_scene(scene);
+    if let (Some(w), Some(b)) = (watch.as_mut(), resume)
+        && let Some(saved) = &b.watch
+    {
+        if let Some(asked) = w.restore_progress(saved) {
+            tracing::warn!(
+                "the scene asks for the {} clock of the clog criterion, but this run was started on the {} clock (docs/CLOGGING.md, \"The clock\"): it keeps the {} clock to its end; `clogsim decide {} --clock {}` replays its records on the other one",
+                asked.name(),
+                w.clock().name(),
+                w.clock().name(),
+                opts.out_dir.display(),
+                asked.name()
+            );
+        }
+    }
     let mut observables = ObservablesPort::<S>::create(
         &node,
         run_id,
@@ -666,7 +677,7 @@ fn supervise<S: iceoryx2::service::Service>(
         scene.capsules.as_ref().map_or(0, |c| c.count),
         scene.run.steps,
         scene.run.observables_every(),
-        clog_clock,
+        watch.as_ref().map(ClogWatch::clock),
     )?;
     if scene.capsules.is_some() {
         observables.header.clog = ClogCode::Undecided as u32;
@@ -712,6 +723,7 @@ fn supervise<S: iceoryx2::service::Service>(
         &mut membrane_link,
         &mut membrane,
         &mut observables,
+        watch,
     );
     match outcome {
         Ok(summary) => {
@@ -748,6 +760,8 @@ fn drive<S: iceoryx2::service::Service>(
     membrane_link: &mut Option<MembraneLink<S>>,
     membrane: &mut Option<MembraneParticipant<S>>,
     obs: &mut ObservablesPort<S>,
+    // The clog criterion, restored for a resumed run (`None`: the scene has none).
+    mut watch: Option<ClogWatch>,
 ) -> Result<RunSummary, RunError> {
     let run_id = link.run_id();
     let stall = Duration::from_secs_f64(scene.run.stall_timeout_s);
@@ -803,21 +817,6 @@ fn drive<S: iceoryx2::service::Service>(
         }
         None => None,
     };
-    let mut watch = capsules.as_ref().and_then(|_| ClogWatch::for_scene(scene));
-    if let (Some(w), Some(b)) = (watch.as_mut(), resume)
-        && let Some(saved) = &b.watch
-    {
-        if let Some(asked) = w.restore_progress(saved) {
-            tracing::warn!(
-                "the scene asks for the {} clock of the clog criterion, but this run was started on the {} clock (docs/CLOGGING.md, \"The clock\"): it keeps the {} clock to its end; `clogsim decide {} --clock {}` replays its records on the other one",
-                asked.name(),
-                w.clock().name(),
-                w.clock().name(),
-                opts.out_dir.display(),
-                asked.name()
-            );
-        }
-    }
     let mut clog_out = match &watch {
         Some(w) => {
             let d = Derived::of(scene);
