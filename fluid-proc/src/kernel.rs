@@ -131,6 +131,10 @@ pub enum Operation {
 /// `src` and `dst` hold 19 population arrays of `population_stride(N)` f64 each (N = nodes of
 /// the lattice `plan` was built for): population i of node k at `i·stride + k`.
 ///
+/// Compiles the row loop for every operation, with and without moments; a caller that always
+/// collides and stores the moments takes [`stream_collide_with_moments`], which compiles that
+/// one (the SIMD row loops dominate the crate's build time).
+///
 /// # Panics
 /// If the array lengths do not match the plan (a programming error, not an input error).
 #[allow(clippy::too_many_arguments)]
@@ -146,11 +150,52 @@ pub fn stream_collide<F: ForceDensity>(
     op: Operation,
     simd: Simd,
 ) {
+    let with_moments = moments.is_some();
+    let ctx = context(plan, nx, n, src, dst, moments, force, relax);
+    match (op, with_moments) {
+        (Operation::StreamCollide, false) => for_each_row::<true, false, F>(&ctx, simd),
+        (Operation::StreamCollide, true) => for_each_row::<true, true, F>(&ctx, simd),
+        (Operation::StreamOnly, _) => for_each_row::<false, false, F>(&ctx, simd),
+    }
+}
+
+/// [`stream_collide`] with [`Operation::StreamCollide`] and the moments stored: the step of a
+/// coupled run, whose velocity field the membrane nodes are moved with.
+///
+/// # Panics
+/// If the array lengths do not match the plan (a programming error, not an input error).
+#[allow(clippy::too_many_arguments)]
+pub fn stream_collide_with_moments<F: ForceDensity>(
+    plan: &Plan,
+    nx: usize,
+    n: usize,
+    src: &[f64],
+    dst: &mut [f64],
+    moments: MomentsOut<'_>,
+    force: &F,
+    relax: Relaxation,
+    simd: Simd,
+) {
+    let ctx = context(plan, nx, n, src, dst, Some(moments), force, relax);
+    for_each_row::<true, true, F>(&ctx, simd);
+}
+
+/// Checks the array lengths against the plan and gathers what every row needs.
+#[allow(clippy::too_many_arguments)]
+fn context<'a, F: ForceDensity>(
+    plan: &'a Plan,
+    nx: usize,
+    n: usize,
+    src: &'a [f64],
+    dst: &'a mut [f64],
+    moments: Option<MomentsOut<'a>>,
+    force: &'a F,
+    relax: Relaxation,
+) -> Ctx<'a, F> {
     let stride = population_stride(n);
     assert_eq!(src.len(), Q * stride, "source populations");
     assert_eq!(dst.len(), Q * stride, "destination populations");
     assert_eq!(plan.wall_links.len(), n, "plan built for another lattice");
-    let with_moments = moments.is_some();
     let moments = match moments {
         Some(m) => {
             assert!(m.rho.len() == n && m.ux.len() == n && m.uy.len() == n && m.uz.len() == n);
@@ -163,7 +208,7 @@ pub fn stream_collide<F: ForceDensity>(
         }
         None => [SharedMut(std::ptr::null_mut()); 4],
     };
-    let ctx = Ctx {
+    Ctx {
         plan,
         nx,
         stride,
@@ -172,19 +217,25 @@ pub fn stream_collide<F: ForceDensity>(
         moments,
         force,
         relax,
-    };
-    let min_rows = (4096 / nx.max(1)).max(1);
-    plan.rows.par_iter().with_min_len(min_rows).for_each(|row| {
-        // SAFETY: rows are disjoint; every index touched was validated when the plan was built;
-        // the SIMD variants are only called when `Simd::detect` found the feature.
-        unsafe {
-            match (op, with_moments) {
-                (Operation::StreamCollide, false) => dispatch::<true, false, F>(&ctx, row, simd),
-                (Operation::StreamCollide, true) => dispatch::<true, true, F>(&ctx, row, simd),
-                (Operation::StreamOnly, _) => dispatch::<false, false, F>(&ctx, row, simd),
-            }
-        }
-    });
+    }
+}
+
+/// Every row of the plan, in parallel; `MOMENTS` only with `COLLIDE` (the moments are those
+/// of the collision), and then `ctx.moments` must point at arrays of N nodes.
+fn for_each_row<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+    ctx: &Ctx<'_, F>,
+    simd: Simd,
+) {
+    let min_rows = (4096 / ctx.nx.max(1)).max(1);
+    ctx.plan
+        .rows
+        .par_iter()
+        .with_min_len(min_rows)
+        .for_each(|row| {
+            // SAFETY: rows are disjoint; every index touched was validated when the plan was
+            // built; the SIMD variants are only called when `Simd::detect` found the feature.
+            unsafe { dispatch::<COLLIDE, MOMENTS, F>(ctx, row, simd) }
+        });
 }
 
 #[inline(always)]
@@ -257,6 +308,10 @@ unsafe fn row_avx2<
 /// One row. With `CORRECTED` (a row with moving-wall runs, see [`RowPlan::corrected`]) each
 /// run's correction table is looked up and, if it has one, added after the pull; without it the
 /// correction code is compiled out.
+///
+/// Build cost: this function, instantiated per operation, force type, row kind and SIMD level
+/// with the collision inlined, is most of fluid-proc's compile time, so each instantiation
+/// inlines one `L`-wide node body only (the scalar tails and wrapping nodes are shared).
 #[inline(always)]
 unsafe fn update_row<
     const L: usize,
@@ -280,11 +335,15 @@ unsafe fn update_row<
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
         let (x0, x1) = (run.x0 as usize, run.x1 as usize);
-        // Moving-wall constants of the run (one test per run, in corrected rows only).
-        let correction = if CORRECTED && COLLIDE && run.correction != NO_CORRECTION {
-            ctx.plan.wall_corrections.get(run.correction as usize)
+        // Moving-wall constants of the run (one test per run, in corrected rows only); empty
+        // when the run has none, so that adding them is a loop of no iterations.
+        let correction: &[f64] = if CORRECTED && COLLIDE && run.correction != NO_CORRECTION {
+            ctx.plan
+                .wall_corrections
+                .get(run.correction as usize)
+                .map_or(&[], |c| &c[..])
         } else {
-            None
+            &[]
         };
         if run.wraps {
             for x in x0..x1 {
@@ -301,19 +360,19 @@ unsafe fn update_row<
             bounced &= bounced - 1;
             from[i] = (OPP[i] * ctx.stride + row_base) as isize;
         }
-        match correction {
-            None => unsafe {
-                stream_run::<L, COLLIDE, MOMENTS, false, F>(ctx, &from, row_base, x0, x1, &[])
-            },
-            Some(c) => unsafe {
-                stream_run::<L, COLLIDE, MOMENTS, true, F>(ctx, &from, row_base, x0, x1, c)
-            },
+        // A corrected row streams all its runs with the correction step (adding an empty
+        // table changes nothing): one instantiation per row kind and SIMD level.
+        unsafe {
+            stream_run::<L, COLLIDE, MOMENTS, CORRECTED, F>(
+                ctx, &from, row_base, x0, x1, correction,
+            )
         }
     }
 }
 
-/// Nodes x0..x1 of one run, `L` at a time then one by one; with `CORRECT`, `correction[i]` is
-/// added to population i after the pull (moving walls), otherwise `correction` is not read.
+/// Nodes x0..x1 of one run, `L` at a time, then the rest one by one ([`tail_nodes`]); with
+/// `CORRECT`, `correction[i]` is added to population i after the pull (moving walls; an empty
+/// `correction` adds nothing), otherwise `correction` is not read.
 #[inline(always)]
 unsafe fn stream_run<
     const L: usize,
@@ -334,9 +393,32 @@ unsafe fn stream_run<
         unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += L;
     }
-    while x < x1 {
+    if x < x1 {
+        unsafe {
+            tail_nodes::<COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, x1, correction)
+        };
+    }
+}
+
+/// The last nodes x..x1 of a run (fewer than the lane count), one by one. Out of line and
+/// without SIMD target features: scalar arithmetic is the same at every level (no contraction
+/// into fused multiply–adds), so every level shares this one copy instead of compiling its own.
+#[inline(never)]
+unsafe fn tail_nodes<
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    const CORRECT: bool,
+    F: ForceDensity,
+>(
+    ctx: &Ctx<'_, F>,
+    from: &[isize; Q],
+    row_base: usize,
+    x: usize,
+    x1: usize,
+    correction: &[f64],
+) {
+    for x in x..x1 {
         unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
-        x += 1;
     }
 }
 
@@ -404,15 +486,16 @@ unsafe fn run_nodes<
 }
 
 /// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back
-/// (plus the moving-wall constants of its run, `correction`, if any), the others are pulled
-/// with the wrap.
-#[inline(always)]
+/// (plus the moving-wall constants of its run, `correction`, empty if none), the others are
+/// pulled with the wrap. Out of line and scalar, shared by every SIMD level like
+/// [`tail_nodes`].
+#[inline(never)]
 unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
     row_base: usize,
     x: usize,
-    correction: Option<&[f64; Q]>,
+    correction: &[f64],
 ) {
     let node = row_base + x;
     let n = ctx.stride;
@@ -428,10 +511,8 @@ unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensit
             ctx.src[i * n + row.source_rows[i] as usize * ctx.nx + sx]
         };
     }
-    if let Some(c) = correction {
-        for (fi, c) in f.iter_mut().zip(c) {
-            fi.0[0] += *c;
-        }
+    for (fi, c) in f.iter_mut().zip(correction) {
+        fi.0[0] += *c;
     }
     unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node) };
 }

@@ -5,7 +5,9 @@ use protocol::scene::Scene;
 use crate::collision::Relaxation;
 use crate::d3q19::{E, Q, W};
 use crate::force_field::{BodyPlusField, ForceField};
-use crate::kernel::{MomentsOut, Operation, Simd, UniformForce, stream_collide};
+use crate::kernel::{
+    MomentsOut, Operation, Simd, UniformForce, stream_collide, stream_collide_with_moments,
+};
 use crate::lattice::Lattice;
 use crate::plan::{Plan, population_stride};
 
@@ -253,16 +255,15 @@ impl FluidSolver {
                 uy: &mut self.moments.uy,
                 uz: &mut self.moments.uz,
             };
-            stream_collide(
+            stream_collide_with_moments(
                 &self.plan,
                 nx,
                 n,
                 &self.current,
                 &mut self.next,
-                Some(moments),
+                moments,
                 &force,
                 self.relax,
-                Operation::StreamCollide,
                 self.simd,
             );
             std::mem::swap(&mut self.current, &mut self.next);
