@@ -311,7 +311,9 @@ unsafe fn row_avx2<
 ///
 /// Build cost: this function, instantiated per operation, force type, row kind and SIMD level
 /// with the collision inlined, is most of fluid-proc's compile time, so each instantiation
-/// inlines one `L`-wide node body only (the scalar tails and wrapping nodes are shared).
+/// inlines one `L`-wide and one scalar node body only (the periodic-wrap nodes are shared).
+/// The scalar tails of the runs stay inline: out of line they cost 6 % of the paper channel's
+/// MLUPS and 28 % of a periodic box's (2026-12-21, see the README's kernel notes).
 #[inline(always)]
 unsafe fn update_row<
     const L: usize,
@@ -370,7 +372,7 @@ unsafe fn update_row<
     }
 }
 
-/// Nodes x0..x1 of one run, `L` at a time, then the rest one by one ([`tail_nodes`]); with
+/// Nodes x0..x1 of one run, `L` at a time, then the rest one by one; with
 /// `CORRECT`, `correction[i]` is added to population i after the pull (moving walls; an empty
 /// `correction` adds nothing), otherwise `correction` is not read.
 #[inline(always)]
@@ -393,32 +395,9 @@ unsafe fn stream_run<
         unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += L;
     }
-    if x < x1 {
-        unsafe {
-            tail_nodes::<COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, x1, correction)
-        };
-    }
-}
-
-/// The last nodes x..x1 of a run (fewer than the lane count), one by one. Out of line and
-/// without SIMD target features: scalar arithmetic is the same at every level (no contraction
-/// into fused multiply–adds), so every level shares this one copy instead of compiling its own.
-#[inline(never)]
-unsafe fn tail_nodes<
-    const COLLIDE: bool,
-    const MOMENTS: bool,
-    const CORRECT: bool,
-    F: ForceDensity,
->(
-    ctx: &Ctx<'_, F>,
-    from: &[isize; Q],
-    row_base: usize,
-    x: usize,
-    x1: usize,
-    correction: &[f64],
-) {
-    for x in x..x1 {
+    while x < x1 {
         unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
+        x += 1;
     }
 }
 
@@ -487,8 +466,9 @@ unsafe fn run_nodes<
 
 /// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back
 /// (plus the moving-wall constants of its run, `correction`, empty if none), the others are
-/// pulled with the wrap. Out of line and scalar, shared by every SIMD level like
-/// [`tail_nodes`].
+/// pulled with the wrap. Out of line and without SIMD target features, so that every level
+/// shares this one copy: scalar arithmetic is the same at every level (no contraction into fused
+/// multiply–adds). Only scenes periodic along x have such nodes (two per row).
 #[inline(never)]
 unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
