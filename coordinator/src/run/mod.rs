@@ -6,6 +6,7 @@
 
 mod bookkeeping;
 mod capsule_recorder;
+mod core_sharing;
 mod fluid_link;
 pub mod interrupt;
 mod membrane_link;
@@ -391,6 +392,7 @@ fn run_scene_from(
             detail: "--in-process runs the built-in participants as threads of clogsim: it cannot attach participants started by hand or run a scene's [participants] programs (drop --in-process)".into(),
         });
     }
+    core_sharing::warn_if_cores_shared(threads);
     if opts.in_process {
         run_with::<local::Service>(scene, opts, run_id, resume, move |role| {
             let startup_timeout = Duration::from_secs(60);
