@@ -1,8 +1,10 @@
 //! Scene parsing: every error names the file, the field, the value and what is allowed;
-//! overrides work like file edits; the derived numbers match SPEC.md §1.
+//! overrides work like file edits; the derived numbers match SPEC.md §1. The files in `cases/`
+//! are valid, named after their files, listed in cases/README.md, and the `paper-d*` ones are
+//! the paper's scene with the knobs their names state.
 
 use protocol::scene::{
-    CollisionModel, Derived, SceneError, load_scene, parse_scene, scene_to_toml,
+    CollisionModel, Derived, SceneError, load_scene, paper_scene, parse_scene, scene_to_toml,
 };
 
 const BASE: &str = r#"
@@ -171,18 +173,39 @@ fn overrides_apply_and_are_validated() {
     assert_eq!(again, s);
 }
 
+/// The scene files in `cases/`, sorted.
+fn case_files() -> Vec<std::path::PathBuf> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()))
+        .map(|entry| entry.unwrap().path())
+        .filter(|path| path.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= 5,
+        "expected the case files in {}",
+        dir.display()
+    );
+    files
+}
+
+fn stem(path: &std::path::Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn load_case(path: &std::path::Path) -> protocol::scene::Scene {
+    load_scene(path, &[]).unwrap_or_else(|e| panic!("{e}"))
+}
+
 #[test]
 fn every_case_file_in_the_repository_is_valid() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
-    let mut n = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            load_scene(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
-            n += 1;
-        }
+    for path in case_files() {
+        load_case(&path);
     }
-    assert!(n >= 2, "expected the case files in {}", dir.display());
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
     let m = load_scene(&dir.join("no-such-case.toml"), &[])
         .unwrap_err()
         .to_string();
@@ -190,6 +213,89 @@ fn every_case_file_in_the_repository_is_valid() {
         m.contains("no-such-case.toml") && m.contains("cannot read"),
         "{m}"
     );
+}
+
+/// Named after its file (the default name, so `--out` and cases/README.md agree).
+#[test]
+fn every_case_file_is_named_after_its_file() {
+    for path in case_files() {
+        assert_eq!(
+            load_case(&path).name,
+            stem(&path),
+            "{}: `name`",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn every_case_file_has_its_row_in_the_cases_readme_and_every_row_its_file() {
+    let readme_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases/README.md");
+    let readme = std::fs::read_to_string(&readme_path)
+        .unwrap_or_else(|e| panic!("{}: {e}", readme_path.display()));
+    let files = case_files();
+    for path in &files {
+        let row = format!("| `{}.toml` |", stem(path));
+        assert!(readme.contains(&row), "cases/README.md has no row `{row}`");
+    }
+    // The table's first column names files that exist.
+    for line in readme.lines().filter(|l| l.starts_with("| `")) {
+        let name = line
+            .trim_start_matches("| `")
+            .split('`')
+            .next()
+            .unwrap_or_default();
+        assert!(
+            files
+                .iter()
+                .any(|f| f.file_name().is_some_and(|n| n == name)),
+            "cases/README.md names `{name}`, which is not in cases/"
+        );
+    }
+}
+
+/// Every `paper-d*` file is the paper's scene ([`paper_scene`], SPEC.md §1) with only the knobs
+/// of the state diagram changed — D/d, Ca, the arrangement seed and ε̄ — as its name states
+/// (`paper-d<D/d>-ca<Ca>-seed<seed>[-eps<ε̄>]`), and its own run section and placement gap.
+#[test]
+fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
+    let paper: Vec<_> = case_files()
+        .into_iter()
+        .filter(|f| stem(f).starts_with("paper-d"))
+        .collect();
+    assert!(paper.len() >= 3, "only {} paper-d* cases", paper.len());
+    for path in &paper {
+        let file = load_case(path);
+        let at = path.display();
+        let name = stem(path);
+        let field = |prefix: &str| -> String {
+            name.split('-')
+                .find_map(|p| p.strip_prefix(prefix))
+                .unwrap_or_else(|| panic!("{at}: no `{prefix}…` in the name"))
+                .to_owned()
+        };
+        let ratio: f64 = field("d").parse().unwrap_or(f64::NAN);
+        let ca: f64 = field("ca").parse().unwrap_or(f64::NAN);
+        let seed: u64 = field("seed").parse().unwrap_or(u64::MAX);
+        let caps = file
+            .capsules
+            .as_ref()
+            .unwrap_or_else(|| panic!("{at}: no capsules"));
+        let mut expected = paper_scene(38, ratio, ca, seed, file.run.steps)
+            .unwrap_or_else(|e| panic!("{at}: the name's knobs make no paper scene: {e}"));
+        let want = expected
+            .capsules
+            .as_mut()
+            .expect("the paper's scene has capsules");
+        want.repulsion_strength = match name.split_once("-eps") {
+            Some((_, eps)) => eps.parse().unwrap_or(f64::NAN),
+            None => caps.repulsion_strength,
+        };
+        want.placement.min_gap = caps.placement.min_gap;
+        assert_eq!(file.geometry, expected.geometry, "{at}: geometry");
+        assert_eq!(file.fluid, expected.fluid, "{at}: fluid");
+        assert_eq!(file.capsules, expected.capsules, "{at}: capsules");
+    }
 }
 
 #[test]
