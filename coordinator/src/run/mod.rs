@@ -966,7 +966,7 @@ fn drive<S: iceoryx2::service::Service>(
             stall,
             &|| obs.serve_late_joiners(),
             |hb| {
-                progress.update(hb, || "computing".into());
+                progress.heartbeat(hb);
             },
         )?;
         let s = fluid.got.ok_or_else(|| RunError::Missing {
@@ -1063,7 +1063,7 @@ fn drive<S: iceoryx2::service::Service>(
             watch.as_ref(),
             capsules.as_ref().map(|c| c.observables()),
         )?;
-        progress.update(step, || {
+        progress.record(step, || {
             format!(
                 "Q = {:.4e}  max|u| = {:.3e}{health}",
                 record.flow_rate, record.max_speed
