@@ -31,7 +31,8 @@ pub struct Replay {
 
 impl Replay {
     /// The longest stretch without progress in the replay, in flow-through times of the
-    /// opening, and the step at which it reached that length (`None`: no record).
+    /// opening, and the step at which it reached that length — where it ends, or the last record
+    /// if it is still going on (`None`: no record).
     pub fn longest_still(&self) -> Option<(f64, u64)> {
         self.records
             .iter()

@@ -717,7 +717,9 @@ fn decide(
         let r = coordinator::decide::replay(&results, &c)?;
         let still = r
             .longest_still()
-            .map(|(t, s)| format!("; longest stretch without progress {t:.2} t_c (at step {s})"))
+            .map(|(t, s)| {
+                format!("; longest stretch without progress {t:.2} t_c (ending at step {s})")
+            })
             .unwrap_or_default();
         let clock = match (c.clock, r.watch.peak_flow()) {
             (ClogClock::FreeFlow, Some(peak)) => format!(
