@@ -173,9 +173,14 @@ fn overrides_apply_and_are_validated() {
     assert_eq!(again, s);
 }
 
+/// The repository's `cases/` directory.
+fn cases_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases")
+}
+
 /// The scene files in `cases/`, sorted.
 fn case_files() -> Vec<std::path::PathBuf> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
+    let dir = cases_dir();
     let mut files: Vec<_> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()))
         .map(|entry| entry.unwrap().path())
@@ -205,8 +210,7 @@ fn every_case_file_in_the_repository_is_valid() {
     for path in case_files() {
         load_case(&path);
     }
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases");
-    let m = load_scene(&dir.join("no-such-case.toml"), &[])
+    let m = load_scene(&cases_dir().join("no-such-case.toml"), &[])
         .unwrap_err()
         .to_string();
     assert!(
@@ -230,7 +234,7 @@ fn every_case_file_is_named_after_its_file() {
 
 #[test]
 fn every_case_file_has_its_row_in_the_cases_readme_and_every_row_its_file() {
-    let readme_path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../cases/README.md");
+    let readme_path = cases_dir().join("README.md");
     let readme = std::fs::read_to_string(&readme_path)
         .unwrap_or_else(|e| panic!("{}: {e}", readme_path.display()));
     let files = case_files();
@@ -300,14 +304,7 @@ fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
 
 #[test]
 fn the_shear_case_file_derives_its_numbers_from_the_walls() {
-    let scene = load_scene(
-        std::path::Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../cases/capsule-shear.toml"
-        )),
-        &[],
-    )
-    .unwrap();
+    let scene = load_scene(&cases_dir().join("capsule-shear.toml"), &[]).unwrap();
     let d = Derived::of(&scene);
     // γ̇ = 2U/H = 2·(1/60)/32, Re = γ̇ r²/ν = 0.1, Ca_E = Ca/3 = μγ̇r/(3κ_s) = 0.1.
     let g = 2.0 / 60.0 / 32.0;

@@ -1063,12 +1063,13 @@ fn drive<S: iceoryx2::service::Service>(
             watch.as_ref(),
             capsules.as_ref().map(|c| c.observables()),
         )?;
-        progress.record(step, || {
+        progress.record(
+            step,
             format!(
                 "Q = {:.4e}  max|u| = {:.3e}{health}",
                 record.flow_rate, record.max_speed
-            )
-        });
+            ),
+        );
         let interrupt = interrupt::requested();
         if (run.checkpoint_interval > 0 && step % run.checkpoint_interval == 0) || interrupt {
             fluid.send(Action::Checkpoint, step, 0)?;

@@ -56,8 +56,8 @@ impl Progress {
     }
 
     /// A record at `step`, with the run's state as `message`, kept for the heartbeats after it.
-    pub fn record(&mut self, step: u64, message: impl FnOnce() -> String) {
-        self.message = message();
+    pub fn record(&mut self, step: u64, message: String) {
+        self.message = message;
         if let Some(b) = &self.bar {
             b.set_message(self.message.clone());
         }
@@ -120,11 +120,11 @@ mod tests {
     fn heartbeats_keep_the_last_records_state() {
         let mut p = Progress::new(0, 100, true);
         assert_eq!(p.message, BEFORE_FIRST_RECORD);
-        p.record(10, || "N = 4/38  undecided".into());
+        p.record(10, "N = 4/38  undecided".into());
         p.heartbeat(11);
         p.heartbeat(12);
         assert_eq!(p.message, "N = 4/38  undecided");
-        p.record(20, || "N = 5/38  blocked".into());
+        p.record(20, "N = 5/38  blocked".into());
         p.heartbeat(21);
         assert_eq!(p.message, "N = 5/38  blocked");
     }
