@@ -1,7 +1,7 @@
 //! `clogsim bench fluid`: LBM MLUPS on the paper channel (300×50×15, D/d = 1.25) and a 128³ box,
 //! on 1 and all threads, next to two ceilings measured in the same run: STREAM-like copy/triad
 //! bandwidth over arrays larger than the last-level cache, and the copy ceiling (the same
-//! 19-population pull streaming without arithmetic, on the same lattice).
+//! in-place 19-population AA-pattern streaming without arithmetic, on the same lattice).
 
 use fluid_proc::bench::{
     BYTES_PER_UPDATE_F64, copy_ceiling_mlups, lbm_mlups, median_spread, stream_bandwidth,
@@ -164,7 +164,7 @@ pub fn format_fluid_bench(b: &FluidBench) -> String {
         ));
     }
     out.push_str(&format!(
-        "\nD3Q19 BGK + Guo, f64, fused pull stream-collide (bandwidth at {:.0} B per update: 19 f64 read + 19 written):\n",
+        "\nD3Q19 BGK + Guo, f64, fused in-place (AA-pattern) stream-collide (bandwidth at {:.0} B per update: 19 f64 read + 19 written):\n",
         b.bytes_per_update
     ));
     out.push_str("  lattice                            threads   LBM MLUPS      copy ceiling   LBM/copy  LBM GB/s  LBM/triad  SIMD\n");

@@ -1,6 +1,6 @@
 //! Measurements for `clogsim bench fluid`: LBM updates per second next to two ceilings measured
-//! in the same run — a STREAM-like copy/triad bandwidth and the "copy ceiling" (the same pull
-//! streaming with no arithmetic, on the same lattice).
+//! in the same run — a STREAM-like copy/triad bandwidth and the "copy ceiling" (the same in-place
+//! AA-pattern streaming with no arithmetic, on the same lattice; see [`crate::kernel`]).
 
 use std::time::Instant;
 
@@ -9,7 +9,8 @@ use rayon::prelude::*;
 use crate::solver::FluidSolver;
 
 /// Bytes moved per fluid-node update assumed for bandwidth figures: 19 f64 read + 19 f64
-/// written (write-allocate traffic not counted).
+/// written back in place (the AA pattern reads and writes the same 19 places, so there is no
+/// write-allocate traffic to leave out).
 pub const BYTES_PER_UPDATE_F64: f64 = 19.0 * 8.0 * 2.0;
 
 /// MLUPS (million fluid-node updates per second) of `repeats` timed batches of `steps` steps.
@@ -24,7 +25,7 @@ pub fn lbm_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) -> Vec<f6
         .collect()
 }
 
-/// MLUPS of pull streaming alone (no collision) on the solver's lattice.
+/// MLUPS of streaming alone (no collision; the same AA-pattern steps) on the solver's lattice.
 pub fn copy_ceiling_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) -> Vec<f64> {
     solver.stream_only(1);
     (0..repeats)

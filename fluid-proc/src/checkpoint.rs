@@ -214,10 +214,11 @@ pub fn restore_fluid(
     ];
     // Every check passed: change the solver.
     let stride = solver.stride();
-    let dst = solver.populations_mut();
+    let mut f = vec![0.0; Q * stride];
     for i in 0..Q {
-        dst[i * stride..i * stride + n].copy_from_slice(&pops[i * n..(i + 1) * n]);
+        f[i * stride..i * stride + n].copy_from_slice(&pops[i * n..(i + 1) * n]);
     }
+    solver.set_populations(&f);
     let m = solver.moments_mut();
     for (to, from) in [&mut m.rho, &mut m.ux, &mut m.uy, &mut m.uz]
         .into_iter()

@@ -1,17 +1,34 @@
-//! The fused stream–collide kernel (pull scheme, two population arrays).
+//! The fused stream–collide kernel: the AA pattern, one population array streamed in place.
 //!
-//! For each fluid node x and velocity i: fᵢ(x) ← fᵢ*(x − eᵢ) from the source array, or, when
-//! x − eᵢ is a wall or a solid node, the half-way bounce-back fᵢ(x) ← f_ī*(x), plus, for a
-//! wall moving at u_w (see [`crate::lattice::WallMotion`]), Ladd's correction 6 wᵢ ρ₀ (eᵢ·u_w)
-//! (constants taken from the run's table in the plan; rows with no such run are streamed by an
-//! instantiation of the row loop without this step, so scenes without moving walls pay nothing,
-//! measured as equal instruction counts). Then the node
-//! collides (see [`crate::collision`]) and its post-collision populations are written to the
-//! destination array. Storage is structure of arrays: population i of node n at `i·N + n`.
+//! Physically every step is the pull step fᵢ(x) ← fᵢ*(x − eᵢ) of the post-collision
+//! populations f* of the previous step, or, when x − eᵢ is a wall or a solid node, the half-way
+//! bounce-back fᵢ(x) ← f_ī*(x), plus, for a wall moving at u_w (see
+//! [`crate::lattice::WallMotion`]), Ladd's correction 6 wᵢ ρ₀ (eᵢ·u_w) (constants taken from the
+//! run's table in the plan; rows with no such run are streamed by an instantiation of the row
+//! loop without this step, so scenes without moving walls pay nothing). Then the node collides
+//! (see [`crate::collision`]).
+//!
+//! Storage is one array A in structure of arrays, slot i of node n at `i·stride + n`, which the
+//! steps use in two alternating kinds (Bailey et al. 2009, "Accelerating lattice Boltzmann fluid
+//! flow simulations using graphics processors"), each reading and writing the same 19 places per
+//! node, so that no place is touched by two nodes and the array is updated in place:
+//! - [`StepKind::Gather`] starts from the post-collision populations in *swapped* slots,
+//!   A[ī](x) = fᵢ*(x). Node x reads fᵢ(x) = A[ī](x − eᵢ) (or, bounced, A[i](x) = f_ī*(x)),
+//!   collides, and pushes fᵢ*(x) to A[i](x + eᵢ) (or, when x + eᵢ is a wall, to A[ī](x), where
+//!   it arrives bounced back as f_ī at the next step). It leaves the array *streamed*: A[i](x)
+//!   holds the pre-collision fᵢ of the next step, less the moving-wall constants.
+//! - [`StepKind::Local`] starts from the streamed array: node x reads fᵢ(x) = A[i](x) (plus the
+//!   moving-wall constant where link i is bounced), collides, and writes fᵢ*(x) to A[ī](x),
+//!   leaving the swapped slots again.
+//!
+//! Both kinds load exactly the values the pull scheme loads and collide them with the same
+//! arithmetic, so the result is the same bit for bit; against a two-array pull, a step moves 19
+//! values in and out of memory per node instead of 19 in, 19 out and the write-allocate reads of
+//! a second array, and the populations take half the memory.
 //!
 //! Runs of nodes with one wall-link mask (see [`crate::plan`]) are processed `L` nodes at a time;
-//! the lane count follows the SIMD level chosen at start-up (AVX2: 4 by default, AVX-512: 8 on request, otherwise 2),
-//! with the same arithmetic in every case.
+//! the lane count follows the SIMD level chosen at start-up (AVX2: 4 by default, AVX-512: 8 on
+//! request, otherwise 2), with the same arithmetic in every case.
 
 use rayon::prelude::*;
 
@@ -85,10 +102,11 @@ impl Simd {
     }
 }
 
-/// Raw pointer to an array written by several threads at disjoint places.
+/// Raw pointer to the population array, read and written by several threads at disjoint places.
 #[derive(Clone, Copy)]
 struct SharedMut(*mut f64);
-// SAFETY: every row of the lattice is written by exactly one task (see `stream_collide`).
+// SAFETY: in a step every place of the array is read and written by exactly one node, and
+// every node by exactly one task (see the module documentation and `stream_collide`).
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
@@ -104,12 +122,30 @@ pub struct MomentsOut<'a> {
     pub uz: &'a mut [f64],
 }
 
+/// Which of the two alternating AA steps to take (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepKind {
+    /// From swapped post-collision slots to the streamed array: reads and writes neighbours.
+    Gather,
+    /// From the streamed array to swapped post-collision slots: reads and writes the node only.
+    Local,
+}
+
+impl StepKind {
+    /// The kind of the step after this one.
+    pub fn next(self) -> StepKind {
+        match self {
+            StepKind::Gather => StepKind::Local,
+            StepKind::Local => StepKind::Gather,
+        }
+    }
+}
+
 struct Ctx<'a, F> {
     plan: &'a Plan,
     nx: usize,
     stride: usize,
-    src: &'a [f64],
-    dst: SharedMut,
+    f: SharedMut,
     moments: [SharedMut; 4],
     force: &'a F,
     relax: Relaxation,
@@ -125,11 +161,11 @@ pub enum Operation {
     StreamOnly,
 }
 
-/// One time step: streams `src` into `dst` and collides, over all fluid nodes, in parallel
+/// One time step of kind `kind` on the population array `f`, over all fluid nodes, in parallel
 /// on the current rayon pool. With `moments`, ρ and u of every fluid node are stored too.
 ///
-/// `src` and `dst` hold 19 population arrays of `population_stride(N)` f64 each (N = nodes of
-/// the lattice `plan` was built for): population i of node k at `i·stride + k`.
+/// `f` holds 19 population arrays of `population_stride(N)` f64 each (N = nodes of the lattice
+/// `plan` was built for): slot i of node k at `i·stride + k`.
 ///
 /// Compiles the row loop for every operation, with and without moments; a caller that always
 /// collides and stores the moments takes [`stream_collide_with_moments`], which compiles that
@@ -142,8 +178,8 @@ pub fn stream_collide<F: ForceDensity>(
     plan: &Plan,
     nx: usize,
     n: usize,
-    src: &[f64],
-    dst: &mut [f64],
+    kind: StepKind,
+    f: &mut [f64],
     moments: Option<MomentsOut<'_>>,
     force: &F,
     relax: Relaxation,
@@ -151,11 +187,11 @@ pub fn stream_collide<F: ForceDensity>(
     simd: Simd,
 ) {
     let with_moments = moments.is_some();
-    let ctx = context(plan, nx, n, src, dst, moments, force, relax);
+    let ctx = context(plan, nx, n, f, moments, force, relax);
     match (op, with_moments) {
-        (Operation::StreamCollide, false) => for_each_row::<true, false, F>(&ctx, simd),
-        (Operation::StreamCollide, true) => for_each_row::<true, true, F>(&ctx, simd),
-        (Operation::StreamOnly, _) => for_each_row::<false, false, F>(&ctx, simd),
+        (Operation::StreamCollide, false) => for_each_row::<true, false, F>(&ctx, kind, simd),
+        (Operation::StreamCollide, true) => for_each_row::<true, true, F>(&ctx, kind, simd),
+        (Operation::StreamOnly, _) => for_each_row::<false, false, F>(&ctx, kind, simd),
     }
 }
 
@@ -169,32 +205,29 @@ pub fn stream_collide_with_moments<F: ForceDensity>(
     plan: &Plan,
     nx: usize,
     n: usize,
-    src: &[f64],
-    dst: &mut [f64],
+    kind: StepKind,
+    f: &mut [f64],
     moments: MomentsOut<'_>,
     force: &F,
     relax: Relaxation,
     simd: Simd,
 ) {
-    let ctx = context(plan, nx, n, src, dst, Some(moments), force, relax);
-    for_each_row::<true, true, F>(&ctx, simd);
+    let ctx = context(plan, nx, n, f, Some(moments), force, relax);
+    for_each_row::<true, true, F>(&ctx, kind, simd);
 }
 
 /// Checks the array lengths against the plan and gathers what every row needs.
-#[allow(clippy::too_many_arguments)]
 fn context<'a, F: ForceDensity>(
     plan: &'a Plan,
     nx: usize,
     n: usize,
-    src: &'a [f64],
-    dst: &'a mut [f64],
+    f: &'a mut [f64],
     moments: Option<MomentsOut<'a>>,
     force: &'a F,
     relax: Relaxation,
 ) -> Ctx<'a, F> {
     let stride = population_stride(n);
-    assert_eq!(src.len(), Q * stride, "source populations");
-    assert_eq!(dst.len(), Q * stride, "destination populations");
+    assert_eq!(f.len(), Q * stride, "population array");
     assert_eq!(plan.wall_links.len(), n, "plan built for another lattice");
     let moments = match moments {
         Some(m) => {
@@ -212,8 +245,7 @@ fn context<'a, F: ForceDensity>(
         plan,
         nx,
         stride,
-        src,
-        dst: SharedMut(dst.as_mut_ptr()),
+        f: SharedMut(f.as_mut_ptr()),
         moments,
         force,
         relax,
@@ -224,6 +256,7 @@ fn context<'a, F: ForceDensity>(
 /// of the collision), and then `ctx.moments` must point at arrays of N nodes.
 fn for_each_row<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
+    kind: StepKind,
     simd: Simd,
 ) {
     let min_rows = (4096 / ctx.nx.max(1)).max(1);
@@ -232,14 +265,25 @@ fn for_each_row<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
         .par_iter()
         .with_min_len(min_rows)
         .for_each(|row| {
-            // SAFETY: rows are disjoint; every index touched was validated when the plan was
-            // built; the SIMD variants are only called when `Simd::detect` found the feature.
-            unsafe { dispatch::<COLLIDE, MOMENTS, F>(ctx, row, simd) }
+            // SAFETY: each place of the array belongs to one node (module documentation) and
+            // each node to one row; every index touched was validated when the plan was built;
+            // the SIMD variants are only called when `Simd::detect` found the feature.
+            unsafe {
+                match kind {
+                    StepKind::Gather => dispatch::<true, COLLIDE, MOMENTS, F>(ctx, row, simd),
+                    StepKind::Local => dispatch::<false, COLLIDE, MOMENTS, F>(ctx, row, simd),
+                }
+            }
         });
 }
 
 #[inline(always)]
-unsafe fn dispatch<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
+unsafe fn dispatch<
+    const GATHER: bool,
+    const COLLIDE: bool,
+    const MOMENTS: bool,
+    F: ForceDensity,
+>(
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
     simd: Simd,
@@ -248,15 +292,16 @@ unsafe fn dispatch<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     // runs code compiled exactly as without moving walls (one test per row, none per node).
     unsafe {
         if COLLIDE && row.corrected {
-            dispatch_level::<COLLIDE, MOMENTS, true, F>(ctx, row, simd)
+            dispatch_level::<GATHER, COLLIDE, MOMENTS, true, F>(ctx, row, simd)
         } else {
-            dispatch_level::<COLLIDE, MOMENTS, false, F>(ctx, row, simd)
+            dispatch_level::<GATHER, COLLIDE, MOMENTS, false, F>(ctx, row, simd)
         }
     }
 }
 
 #[inline(always)]
 unsafe fn dispatch_level<
+    const GATHER: bool,
     const COLLIDE: bool,
     const MOMENTS: bool,
     const CORRECTED: bool,
@@ -269,10 +314,10 @@ unsafe fn dispatch_level<
     unsafe {
         match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => row_avx512::<COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
+            Simd::Avx512 => row_avx512::<GATHER, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => row_avx2::<COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
-            _ => update_row::<2, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
+            Simd::Avx2 => row_avx2::<GATHER, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
+            _ => update_row::<2, GATHER, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row),
         }
     }
 }
@@ -280,6 +325,7 @@ unsafe fn dispatch_level<
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn row_avx512<
+    const GATHER: bool,
     const COLLIDE: bool,
     const MOMENTS: bool,
     const CORRECTED: bool,
@@ -288,12 +334,13 @@ unsafe fn row_avx512<
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
 ) {
-    unsafe { update_row::<8, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
+    unsafe { update_row::<8, GATHER, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn row_avx2<
+    const GATHER: bool,
     const COLLIDE: bool,
     const MOMENTS: bool,
     const CORRECTED: bool,
@@ -302,21 +349,22 @@ unsafe fn row_avx2<
     ctx: &Ctx<'_, F>,
     row: &RowPlan,
 ) {
-    unsafe { update_row::<4, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
+    unsafe { update_row::<4, GATHER, COLLIDE, MOMENTS, CORRECTED, F>(ctx, row) }
 }
 
 /// One row. With `CORRECTED` (a row with moving-wall runs, see [`RowPlan::corrected`]) each
-/// run's correction table is looked up and, if it has one, added after the pull; without it the
+/// run's correction table is looked up and, if it has one, added after the load; without it the
 /// correction code is compiled out.
 ///
-/// Build cost: this function, instantiated per operation, force type, row kind and SIMD level
-/// with the collision inlined, is most of fluid-proc's compile time, so each instantiation
-/// inlines one `L`-wide and one scalar node body only (the periodic-wrap nodes are shared).
-/// The scalar tails of the runs stay inline: out of line they cost 6 % of the paper channel's
-/// MLUPS and 28 % of a periodic box's (2026-12-21, see the README's kernel notes).
+/// Build cost: this function, instantiated per step kind, operation, force type, row kind and
+/// SIMD level with the collision inlined, is most of fluid-proc's compile time, so each
+/// instantiation inlines one `L`-wide and one scalar node body only (the periodic-wrap nodes
+/// are shared). The scalar tails of the runs stay inline: out of line they cost 6 % of the paper
+/// channel's MLUPS and 28 % of a periodic box's (2026-12-21, see the README's kernel notes).
 #[inline(always)]
 unsafe fn update_row<
     const L: usize,
+    const GATHER: bool,
     const COLLIDE: bool,
     const MOMENTS: bool,
     const CORRECTED: bool,
@@ -326,13 +374,27 @@ unsafe fn update_row<
     row: &RowPlan,
 ) {
     let nx = ctx.nx;
+    let s = ctx.stride;
     let row_base = row.row as usize * nx;
-    // Offset of population i's pull source for x = 0: i·N + source_row·nx − eᵢₓ.
-    let mut source = [0isize; Q];
+    // Offsets, for x = 0, of where population i is read and where its post-collision value is
+    // written when its links are not bounced. Gather: read A[ī] of the row at −eᵢ, shifted by
+    // −eᵢₓ; write A[i] of the row at +eᵢ (the pull-source row of ī), shifted by +eᵢₓ. Local:
+    // read A[i] and write A[ī] of the node itself.
+    let mut read = [0isize; Q];
+    let mut write = [0isize; Q];
     for i in 0..Q {
-        if row.source_rows[i] != NO_ROW {
-            source[i] =
-                (i * ctx.stride + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
+        if GATHER {
+            if row.source_rows[i] != NO_ROW {
+                read[i] =
+                    (OPP[i] * s + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
+            }
+            if row.source_rows[OPP[i]] != NO_ROW {
+                write[i] =
+                    (i * s + row.source_rows[OPP[i]] as usize * nx) as isize + E[i][0] as isize;
+            }
+        } else {
+            read[i] = (i * s + row_base) as isize;
+            write[i] = (OPP[i] * s + row_base) as isize;
         }
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
@@ -347,33 +409,38 @@ unsafe fn update_row<
         } else {
             &[]
         };
-        if run.wraps {
+        if GATHER && run.wraps {
             for x in x0..x1 {
                 unsafe { wrapping_node::<COLLIDE, MOMENTS, F>(ctx, row, row_base, x, correction) };
             }
             continue;
         }
-        // Per velocity, where the run pulls from: the shifted neighbour row, or (bounced link)
-        // the opposite population of the node itself.
-        let mut from = source;
-        let mut bounced = run.mask;
-        while bounced != 0 {
-            let i = bounced.trailing_zeros() as usize;
-            bounced &= bounced - 1;
-            from[i] = (OPP[i] * ctx.stride + row_base) as isize;
+        // A Gather step's bounced links: link i of the run (bit i) reads A[i] of the node
+        // itself, and the population whose destination is across that wall, ī, is written to
+        // A[i] of the node itself (where it is read next step, bounced, as fᵢ). A Local step's
+        // places are the node's own for every link.
+        let (mut from, mut to) = (read, write);
+        if GATHER {
+            let mut bounced = run.mask;
+            while bounced != 0 {
+                let i = bounced.trailing_zeros() as usize;
+                bounced &= bounced - 1;
+                from[i] = (i * s + row_base) as isize;
+                to[OPP[i]] = (i * s + row_base) as isize;
+            }
         }
         // A corrected row streams all its runs with the correction step (adding an empty
         // table changes nothing): one instantiation per row kind and SIMD level.
         unsafe {
             stream_run::<L, COLLIDE, MOMENTS, CORRECTED, F>(
-                ctx, &from, row_base, x0, x1, correction,
+                ctx, &from, &to, row_base, x0, x1, correction,
             )
         }
     }
 }
 
 /// Nodes x0..x1 of one run, `L` at a time, then the rest one by one; with
-/// `CORRECT`, `correction[i]` is added to population i after the pull (moving walls; an empty
+/// `CORRECT`, `correction[i]` is added to population i after the load (moving walls; an empty
 /// `correction` adds nothing), otherwise `correction` is not read.
 #[inline(always)]
 unsafe fn stream_run<
@@ -385,6 +452,7 @@ unsafe fn stream_run<
 >(
     ctx: &Ctx<'_, F>,
     from: &[isize; Q],
+    to: &[isize; Q],
     row_base: usize,
     x0: usize,
     x1: usize,
@@ -392,11 +460,15 @@ unsafe fn stream_run<
 ) {
     let mut x = x0;
     while x + L <= x1 {
-        unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
+        unsafe {
+            run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, to, row_base, x, correction)
+        };
         x += L;
     }
     while x < x1 {
-        unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
+        unsafe {
+            run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, to, row_base, x, correction)
+        };
         x += 1;
     }
 }
@@ -428,9 +500,9 @@ fn prefetch<const HINT: i32>(p: *const f64) {
     let _ = p;
 }
 
-/// `L` nodes of one run starting at x: population i comes from `from[i] + x`, plus
+/// `L` nodes of one run starting at x: population i is read at `from[i] + x`, plus
 /// `correction[i]` with `CORRECT` (the bounce-back off a moving wall; `correction` is not read
-/// otherwise and may be empty).
+/// otherwise and may be empty), and written, after the collision, at `to[i] + x`.
 #[inline(always)]
 unsafe fn run_nodes<
     const L: usize,
@@ -441,16 +513,17 @@ unsafe fn run_nodes<
 >(
     ctx: &Ctx<'_, F>,
     from: &[isize; Q],
+    to: &[isize; Q],
     row_base: usize,
     x: usize,
     correction: &[f64],
 ) {
     let mut f = [Lanes([0.0f64; L]); Q];
-    let src = ctx.src.as_ptr();
+    let a = ctx.f.0 as *const f64;
     for i in 0..Q {
-        // SAFETY: `Plan::new` checked that every non-bounced source of the run lies in the
-        // lattice without wrapping; bounced sources are the run's own nodes.
-        let p = unsafe { src.offset(from[i] + x as isize) };
+        // SAFETY: `Plan::new` checked that every non-bounced neighbour of the run lies in the
+        // lattice without wrapping; bounced places are the run's own nodes.
+        let p = unsafe { a.offset(from[i] + x as isize) };
         if L > 1 {
             prefetch::<FOR_READ>(p.wrapping_add(PREFETCH_AHEAD));
         }
@@ -461,14 +534,15 @@ unsafe fn run_nodes<
             *fi = *fi + *c;
         }
     }
-    unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x) };
+    unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x, to, x as isize) };
 }
 
-/// One node whose pull source wraps a periodic x edge: links marked in the plan bounce back
-/// (plus the moving-wall constants of its run, `correction`, empty if none), the others are
-/// pulled with the wrap. Out of line and without SIMD target features, so that every level
-/// shares this one copy: scalar arithmetic is the same at every level (no contraction into fused
-/// multiply–adds). Only scenes periodic along x have such nodes (two per row).
+/// One node of a Gather step whose neighbours wrap a periodic x edge: links marked in the plan
+/// bounce back (plus the moving-wall constants of its run, `correction`, empty if none), the
+/// others are read and written with the wrap. Out of line and without SIMD target features, so
+/// that every level shares this one copy: scalar arithmetic is the same at every level (no
+/// contraction into fused multiply–adds). Only scenes periodic along x have such nodes (two per
+/// row); their Local steps take the run loop, which touches the node only.
 #[inline(never)]
 unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
@@ -478,31 +552,49 @@ unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensit
     correction: &[f64],
 ) {
     let node = row_base + x;
-    let n = ctx.stride;
+    let s = ctx.stride;
     let nx = ctx.nx as isize;
     let mask = ctx.plan.wall_links[node];
+    let a = ctx.f.0 as *const f64;
     let mut f = [Lanes([0.0f64; 1]); Q];
-    f[0].0[0] = ctx.src[node];
+    let mut to = [node as isize; Q];
     for i in 1..Q {
-        f[i].0[0] = if mask & (1 << i) != 0 {
-            ctx.src[OPP[i] * n + node]
+        // Where fᵢ comes from: bounced, slot i of the node itself; otherwise slot ī of the
+        // (wrapped) node at −eᵢ.
+        let read = if mask & (1 << i) != 0 {
+            i * s + node
         } else {
             let sx = (x as isize - E[i][0] as isize).rem_euclid(nx) as usize;
-            ctx.src[i * n + row.source_rows[i] as usize * ctx.nx + sx]
+            OPP[i] * s + row.source_rows[i] as usize * ctx.nx + sx
+        };
+        // SAFETY: a place of the lattice (the plan's rows and wrapped x).
+        f[i].0[0] = unsafe { *a.add(read) };
+        // Where fᵢ* goes: across the wall at +eᵢ it stays at the node in slot ī; otherwise
+        // slot i of the (wrapped) node at +eᵢ.
+        to[i] = if mask & (1 << OPP[i]) != 0 {
+            (OPP[i] * s + node) as isize
+        } else {
+            let dx = (x as isize + E[i][0] as isize).rem_euclid(nx) as usize;
+            (i * s + row.source_rows[OPP[i]] as usize * ctx.nx + dx) as isize
         };
     }
+    // SAFETY: the node's own rest slot.
+    f[0].0[0] = unsafe { *a.add(node) };
     for (fi, c) in f.iter_mut().zip(correction) {
         fi.0[0] += *c;
     }
-    unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node) };
+    unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node, &to, 0) };
 }
 
-/// Collides (if asked) and stores `L` nodes starting at `node`.
+/// Collides (if asked) `L` nodes starting at `node` and stores their populations at
+/// `to[i] + x` (population i).
 #[inline(always)]
 unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
     f: &mut [Lanes<L>; Q],
     node: usize,
+    to: &[isize; Q],
+    x: isize,
 ) {
     if COLLIDE {
         let force = ctx.force.at::<L>(node);
@@ -517,10 +609,10 @@ unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: Fo
             }
         }
     }
-    let dst = ctx.dst.0;
+    let a = ctx.f.0;
     for (i, fi) in f.iter().enumerate() {
-        // SAFETY: node + L ≤ N and this row is written by this task only.
-        let p = unsafe { dst.add(i * ctx.stride + node) };
+        // SAFETY: a place of this node's (module documentation), inside the array.
+        let p = unsafe { a.offset(to[i] + x) };
         if L > 1 {
             prefetch::<FOR_WRITE>(p.wrapping_add(PREFETCH_AHEAD));
         }

@@ -3,10 +3,11 @@
 use protocol::scene::Scene;
 
 use crate::collision::Relaxation;
-use crate::d3q19::{E, Q, W};
+use crate::d3q19::{E, OPP, Q, W};
 use crate::force_field::{BodyPlusField, ForceField};
 use crate::kernel::{
-    MomentsOut, Operation, Simd, UniformForce, stream_collide, stream_collide_with_moments,
+    MomentsOut, Operation, Simd, StepKind, UniformForce, stream_collide,
+    stream_collide_with_moments,
 };
 use crate::lattice::Lattice;
 use crate::plan::{Plan, population_stride};
@@ -72,11 +73,18 @@ pub struct Moments {
 }
 
 /// A D3Q19 lattice Boltzmann fluid with Guo forcing and half-way bounce-back.
+///
+/// The populations live in one array streamed in place by the AA pattern (see
+/// [`crate::kernel`]); [`Self::populations`] and [`Self::set_populations`] translate to and
+/// from the post-collision populations fᵢ*(x) of the last step, whichever kind it was.
 pub struct FluidSolver {
     lattice: Lattice,
     plan: Plan,
-    current: Vec<f64>,
-    next: Vec<f64>,
+    /// The AA population array, slot i of node n at `i·stride + n`.
+    f: Vec<f64>,
+    /// The kind of the next step: [`StepKind::Gather`] when `f` holds swapped post-collision
+    /// slots, [`StepKind::Local`] when it holds the streamed populations.
+    kind: StepKind,
     moments: Moments,
     relax: Relaxation,
     body_force: [f64; 3],
@@ -100,15 +108,15 @@ impl FluidSolver {
         }
         let n = lattice.len();
         let stride = population_stride(n);
-        let mut current = vec![0.0; Q * stride];
+        // Equilibrium at rest in swapped slots: A[ī](x) = wᵢ ρ₀ = w_ī ρ₀.
+        let mut f = vec![0.0; Q * stride];
         for (node, solid) in lattice.solid.iter().enumerate() {
             if !solid {
                 for i in 0..Q {
-                    current[i * stride + node] = W[i] * rho0;
+                    f[OPP[i] * stride + node] = W[i] * rho0;
                 }
             }
         }
-        let next = current.clone();
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("fluid-{i}"))
@@ -129,8 +137,8 @@ impl FluidSolver {
         Ok(FluidSolver {
             lattice,
             plan,
-            current,
-            next,
+            f,
+            kind: StepKind::Gather,
             moments,
             relax,
             body_force,
@@ -189,14 +197,64 @@ impl FluidSolver {
         population_stride(self.lattice.len())
     }
 
-    /// Post-collision populations of the last step, at `i·stride + node`.
-    pub fn populations(&self) -> &[f64] {
-        &self.current
+    /// fᵢ*(x): the post-collision population i of fluid node `node` after the last step (the
+    /// value the next step streams), read from the AA array whichever kind the last step was.
+    /// Solid nodes have none: 0.
+    pub fn population(&self, i: usize, node: usize) -> f64 {
+        if self.lattice.solid[node] {
+            return 0.0;
+        }
+        let s = self.stride();
+        match self.kind {
+            StepKind::Gather => self.f[OPP[i] * s + node],
+            StepKind::Local => {
+                // Streamed: fᵢ* went to slot i of the node at +eᵢ, or, across a wall, came
+                // back to slot ī of this node.
+                if self.plan.wall_links[node] & (1 << OPP[i]) != 0 {
+                    self.f[OPP[i] * s + node]
+                } else {
+                    let nx = self.lattice.nx;
+                    let ny = self.lattice.ny;
+                    let (x, y, z) = (node % nx, (node / nx) % ny, node / (nx * ny));
+                    match self.lattice.neighbour(x, y, z, E[i]) {
+                        Some(to) => self.f[i * s + to],
+                        None => 0.0,
+                    }
+                }
+            }
+        }
     }
 
-    /// Mutable populations, to set an initial state (`i·stride + node`; solid nodes are ignored).
-    pub fn populations_mut(&mut self) -> &mut [f64] {
-        &mut self.current
+    /// Post-collision populations of the last step, at `i·stride + node` (0 at solid nodes): a
+    /// copy in the layout of [`Self::set_populations`], for checkpoints and tests.
+    pub fn populations(&self) -> Vec<f64> {
+        let n = self.lattice.len();
+        let s = self.stride();
+        let mut out = vec![0.0; Q * s];
+        for i in 0..Q {
+            for node in 0..n {
+                out[i * s + node] = self.population(i, node);
+            }
+        }
+        out
+    }
+
+    /// Sets the post-collision populations the next step streams from, `f[i·stride + node]`
+    /// (the layout of [`Self::populations`]; values at solid nodes are ignored).
+    ///
+    /// # Panics
+    /// If `f` does not hold 19 arrays of [`Self::stride`] values.
+    pub fn set_populations(&mut self, f: &[f64]) {
+        let s = self.stride();
+        assert_eq!(f.len(), Q * s, "populations of another lattice");
+        for (node, solid) in self.lattice.solid.iter().enumerate() {
+            if !solid {
+                for i in 0..Q {
+                    self.f[OPP[i] * s + node] = f[i * s + node];
+                }
+            }
+        }
+        self.kind = StepKind::Gather;
     }
 
     /// Sets the step counter (when restoring a checkpoint, see [`crate::checkpoint`]).
@@ -221,7 +279,8 @@ impl FluidSolver {
         self.run(Operation::StreamCollide, steps, true);
     }
 
-    /// `steps` steps of pull streaming without collision (the copy ceiling of the benchmark).
+    /// `steps` steps of streaming without collision, in the same AA-pattern steps as
+    /// [`Self::advance`] (the copy ceiling of the benchmark).
     pub fn stream_only(&mut self, steps: u64) {
         self.run(Operation::StreamOnly, steps, false);
     }
@@ -259,14 +318,14 @@ impl FluidSolver {
                 &self.plan,
                 nx,
                 n,
-                &self.current,
-                &mut self.next,
+                self.kind,
+                &mut self.f,
                 moments,
                 &force,
                 self.relax,
                 self.simd,
             );
-            std::mem::swap(&mut self.current, &mut self.next);
+            self.kind = self.kind.next();
             self.step += 1;
             self.moments.step = self.step;
         });
@@ -286,21 +345,16 @@ impl FluidSolver {
         let n = self.lattice.len();
         let nx = self.lattice.nx;
         let force = UniformForce(self.body_force);
-        let (plan, src, dst, relax, simd) = (
-            &self.plan,
-            &self.current,
-            &mut self.next,
-            self.relax,
-            self.simd,
-        );
+        let (plan, kind, f, relax, simd) =
+            (&self.plan, self.kind, &mut self.f, self.relax, self.simd);
         let moments = store_moments.then(|| MomentsOut {
             rho: &mut self.moments.rho,
             ux: &mut self.moments.ux,
             uy: &mut self.moments.uy,
             uz: &mut self.moments.uz,
         });
-        stream_collide(plan, nx, n, src, dst, moments, &force, relax, op, simd);
-        std::mem::swap(&mut self.current, &mut self.next);
+        stream_collide(plan, nx, n, kind, f, moments, &force, relax, op, simd);
+        self.kind = self.kind.next();
         self.step += 1;
         if store_moments {
             self.moments.step = self.step;
@@ -312,9 +366,8 @@ impl FluidSolver {
         &self.moments
     }
 
-    /// M = Σ fᵢ over all fluid nodes and velocities, summed node-wise then pairwise per row.
+    /// M = Σ fᵢ* over all fluid nodes and velocities, summed node-wise then row by row.
     pub fn mass(&self) -> f64 {
-        let n = self.stride();
         let mut total = 0.0;
         let mut row_sum;
         for z in 0..self.lattice.nz {
@@ -325,7 +378,7 @@ impl FluidSolver {
                     if !self.lattice.solid[node] {
                         let mut s = 0.0;
                         for i in 0..Q {
-                            s += self.current[i * n + node];
+                            s += self.population(i, node);
                         }
                         row_sum += s;
                     }
@@ -376,13 +429,12 @@ impl FluidSolver {
         })
     }
 
-    /// Total momentum Σ fᵢ eᵢ of the stored (post-collision) populations.
+    /// Total momentum Σ fᵢ* eᵢ of the post-collision populations of the last step.
     pub fn momentum(&self) -> [f64; 3] {
         let n = self.lattice.len();
-        let stride = self.stride();
         let mut j = [0.0; 3];
         for (i, e) in E.iter().enumerate().skip(1) {
-            let s: f64 = self.current[i * stride..i * stride + n].iter().sum();
+            let s: f64 = (0..n).map(|node| self.population(i, node)).sum();
             for (ja, ea) in j.iter_mut().zip(e) {
                 *ja += s * *ea as f64;
             }

@@ -68,7 +68,7 @@ fn solver(lattice: Lattice, relax: Relaxation, threads: usize) -> FluidSolver {
     let mut s =
         FluidSolver::new(lattice.clone(), relax, [2e-5, -1e-5, 3e-4], 1.0, threads).unwrap();
     let stride = s.stride();
-    let f = s.populations_mut();
+    let mut f = s.populations();
     for (node, solid) in lattice.solid.iter().enumerate() {
         if !solid {
             for i in 0..Q {
@@ -77,6 +77,7 @@ fn solver(lattice: Lattice, relax: Relaxation, threads: usize) -> FluidSolver {
             }
         }
     }
+    s.set_populations(&f);
     s
 }
 
@@ -114,7 +115,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 fn state(s: &FluidSolver) -> (Vec<u64>, [Vec<u64>; 4], u64, u64) {
     let m = s.moments();
     (
-        bits(s.populations()),
+        bits(&s.populations()),
         [bits(&m.rho), bits(&m.ux), bits(&m.uy), bits(&m.uz)],
         s.step(),
         m.step,
@@ -284,7 +285,7 @@ fn a_restore_of_an_earlier_step_takes_the_previous_file_and_says_so() {
         restore_fluid(&mut r, &path, Some(RUN), Some(15), hash).unwrap(),
         (15, path.clone())
     );
-    assert!(bits(r.populations()) == bits(s.populations()));
+    assert!(bits(&r.populations()) == bits(&s.populations()));
     let mut q = solver(channel(), Relaxation::bgk(0.8), 1);
     let e = restore_fluid(&mut q, &path, Some(RUN), Some(12), hash).unwrap_err();
     assert!(
@@ -375,7 +376,7 @@ fn paper_channel_save_and_load_times() {
         restore_fluid(&mut fresh, &path, Some(RUN), None, hash).unwrap();
         loads.push(t.elapsed().as_secs_f64());
     }
-    assert!(bits(fresh.populations()) == bits(s.populations()));
+    assert!(bits(&fresh.populations()) == bits(&s.populations()));
     // Where the time goes: the CRC-32 alone, over a buffer of the file's size.
     let buffer = vec![0x5au8; size as usize];
     let mut crcs = Vec::new();

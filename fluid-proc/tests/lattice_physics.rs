@@ -26,7 +26,7 @@ fn channel_with_block() -> Lattice {
 fn perturb(solver: &mut FluidSolver) {
     let lattice = solver.lattice().clone();
     let n = solver.stride();
-    let f = solver.populations_mut();
+    let mut f = solver.populations();
     for z in 0..lattice.nz {
         for y in 0..lattice.ny {
             for x in 0..lattice.nx {
@@ -40,19 +40,21 @@ fn perturb(solver: &mut FluidSolver) {
             }
         }
     }
+    solver.set_populations(&f);
 }
 
 #[test]
 fn a_lattice_at_rest_stays_at_rest() {
     let mut solver =
         FluidSolver::new(channel_with_block(), Relaxation::bgk(0.8), [0.0; 3], 1.0, 2).unwrap();
-    let before = solver.populations().to_vec();
+    let before = solver.populations();
     solver.advance_by(50);
+    let after = solver.populations();
     let lattice = solver.lattice().clone();
     let n = solver.stride();
     for node in (0..lattice.len()).filter(|&k| !lattice.solid[k]) {
         for i in 0..Q {
-            let (a, b) = (before[i * n + node], solver.populations()[i * n + node]);
+            let (a, b) = (before[i * n + node], after[i * n + node]);
             assert!(
                 (a - b).abs() < 1e-15,
                 "node {node} population {i}: {a} → {b}"
@@ -168,7 +170,7 @@ fn periodic_edges_are_seamless() {
         1,
     )
     .unwrap();
-    let fa = a.populations().to_vec();
+    let fa = a.populations();
     let n = a.stride();
     let shifted = |x: usize, y: usize, z: usize| {
         lattice.index(
@@ -178,7 +180,7 @@ fn periodic_edges_are_seamless() {
         )
     };
     {
-        let fb = b.populations_mut();
+        let mut fb = b.populations();
         for z in 0..nz {
             for y in 0..ny {
                 for x in 0..nx {
@@ -188,15 +190,17 @@ fn periodic_edges_are_seamless() {
                 }
             }
         }
+        b.set_populations(&fb);
     }
     a.advance_by(25);
     b.advance_by(25);
+    let (fa, fb) = (a.populations(), b.populations());
     for z in 0..nz {
         for y in 0..ny {
             for x in 0..nx {
                 for i in 0..Q {
-                    let va = a.populations()[i * n + lattice.index(x, y, z)];
-                    let vb = b.populations()[i * n + shifted(x, y, z)];
+                    let va = fa[i * n + lattice.index(x, y, z)];
+                    let vb = fb[i * n + shifted(x, y, z)];
                     assert!((va - vb).abs() < 1e-15, "({x},{y},{z}) population {i}");
                 }
             }
@@ -269,9 +273,9 @@ fn simd_widths_and_threads_agree_bit_for_bit() {
         perturb(&mut s);
         s.advance_by(30);
         match &reference {
-            None => reference = Some(s.populations().to_vec()),
+            None => reference = Some(s.populations()),
             Some(r) => assert!(
-                r == s.populations(),
+                *r == s.populations(),
                 "{:?} with {threads} threads differs",
                 s.simd()
             ),
@@ -284,8 +288,9 @@ fn simd_widths_and_threads_agree_bit_for_bit() {
 fn initial_state_is_the_rest_equilibrium() {
     let s = FluidSolver::new(channel_with_block(), Relaxation::bgk(1.0), [0.0; 3], 1.0, 1).unwrap();
     let n = s.stride();
+    let f = s.populations();
     for i in 0..Q {
-        assert_eq!(s.populations()[i * n], W[i]);
+        assert_eq!(f[i * n], W[i]);
     }
     assert_eq!(E[0], [0, 0, 0]);
 }

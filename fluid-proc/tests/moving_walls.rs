@@ -263,7 +263,7 @@ fn mass_drift(relax: Relaxation, moving: bool) -> Vec<f64> {
     }
     let mut s = FluidSolver::new(lattice.clone(), relax, [1e-4, -2e-5, 3e-4], 1.0, 2).unwrap();
     let n = s.stride();
-    let f = s.populations_mut();
+    let mut f = s.populations();
     for z in 0..nz {
         for y in 0..ny {
             for x in 0..nx {
@@ -276,6 +276,7 @@ fn mass_drift(relax: Relaxation, moving: bool) -> Vec<f64> {
             }
         }
     }
+    s.set_populations(&f);
     let m0 = s.mass();
     let drift = (0..10)
         .map(|_| {
@@ -439,9 +440,9 @@ fn simd_widths_agree_with_moving_walls() {
         s.set_simd(simd);
         s.advance_by(40);
         match &reference {
-            None => reference = Some(s.populations().to_vec()),
+            None => reference = Some(s.populations()),
             Some(r) => assert!(
-                r == s.populations(),
+                *r == s.populations(),
                 "{:?} with {threads} threads differs",
                 s.simd()
             ),

@@ -7,9 +7,10 @@ use super::model::{Outlet, Scene};
 use super::validate::opening_width;
 use crate::duct::Duct;
 
-/// Bytes per lattice node held by the fluid solver: two f64 population sets (19 each), the
-/// macroscopic fields ρ, u (4 f64) and the node-type tables (≈ 8 bytes).
-pub const FLUID_BYTES_PER_NODE: usize = 2 * 19 * 8 + 4 * 8 + 8;
+/// Bytes per lattice node held by the fluid solver: one f64 population set (19 values, streamed
+/// in place by the AA pattern), the macroscopic fields ρ, u (4 f64) and the node-type tables
+/// (≈ 8 bytes).
+pub const FLUID_BYTES_PER_NODE: usize = 19 * 8 + 4 * 8 + 8;
 
 /// Numbers derived from a scene (lattice units).
 #[derive(Debug, Clone, PartialEq)]
@@ -249,7 +250,7 @@ impl fmt::Display for Derived {
         }
         write!(
             out,
-            "  fluid memory          ≈ {:.1} MB (two f64 population sets + fields)",
+            "  fluid memory          ≈ {:.1} MB (one f64 population set + fields)",
             self.fluid_memory_bytes as f64 / 1e6
         )
     }
