@@ -14,7 +14,9 @@ pub mod plot;
 pub mod report;
 pub mod run;
 
-/// The git commit (full hash) HEAD named when this coordinator was built, or "unknown" when it
-/// was built outside a git work tree; uncommitted changes are not detected. Recorded in
+/// The git commit (full hash) HEAD named when this coordinator was built, followed by "-dirty"
+/// when tracked files of fluid-proc, membrane-proc, protocol, coordinator or the workspace's
+/// Cargo.toml/Cargo.lock differed from it, or "unknown" when it was built outside a git work
+/// tree. Recorded in
 /// `results.h5` (root attribute `source_commit`) and `summary.json` (`versions.source_commit`).
 pub const SOURCE_COMMIT: &str = env!("CLOGSIM_SOURCE_COMMIT");

@@ -381,20 +381,43 @@ fn reopen_forgets_an_overlap_after_the_checkpoint() {
     }
 }
 
-/// `SOURCE_COMMIT` is the commit of this work tree when it is a git checkout (the test is built
-/// after the build script last ran, which reruns whenever HEAD moves), else "unknown".
+/// `SOURCE_COMMIT` is the commit of this work tree when it is a git checkout, with "-dirty" when
+/// a tracked source file of the binaries differs from it (the test is built after the build
+/// script last ran, which reruns whenever HEAD moves or a source file changes), else "unknown".
 #[test]
 fn source_commit_is_the_checkout_s_head() {
     let _guard = one_test_at_a_time(); // it starts git
-    let head = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned());
-    match head {
-        Some(head) => assert_eq!(coordinator::SOURCE_COMMIT, head),
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let changes = git(&[
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                ":/fluid-proc",
+                ":/membrane-proc",
+                ":/protocol",
+                ":/coordinator",
+                ":/Cargo.toml",
+                ":/Cargo.lock",
+            ])
+            .expect("git status");
+            let expected = if changes.is_empty() {
+                head
+            } else {
+                format!("{head}-dirty")
+            };
+            assert_eq!(coordinator::SOURCE_COMMIT, expected);
+        }
         None => assert_eq!(coordinator::SOURCE_COMMIT, "unknown"),
     }
 }
