@@ -376,25 +376,18 @@ unsafe fn update_row<
     let nx = ctx.nx;
     let s = ctx.stride;
     let row_base = row.row as usize * nx;
-    // Offsets, for x = 0, of where population i is read and where its post-collision value is
-    // written when its links are not bounced. Gather: read A[ī] of the row at −eᵢ, shifted by
-    // −eᵢₓ; write A[i] of the row at +eᵢ (the pull-source row of ī), shifted by +eᵢₓ. Local:
-    // read A[i] and write A[ī] of the node itself.
+    // Offsets, for x = 0, of where population i is read when its link is not bounced.
+    // Gather: A[ī] of the row at −eᵢ, shifted by −eᵢₓ. Local: A[i] of the node itself. (Its
+    // post-collision value is written where ī was read, see `finish`.)
     let mut read = [0isize; Q];
-    let mut write = [0isize; Q];
     for i in 0..Q {
         if GATHER {
             if row.source_rows[i] != NO_ROW {
                 read[i] =
                     (OPP[i] * s + row.source_rows[i] as usize * nx) as isize - E[i][0] as isize;
             }
-            if row.source_rows[OPP[i]] != NO_ROW {
-                write[i] =
-                    (i * s + row.source_rows[OPP[i]] as usize * nx) as isize + E[i][0] as isize;
-            }
         } else {
             read[i] = (i * s + row_base) as isize;
-            write[i] = (OPP[i] * s + row_base) as isize;
         }
     }
     for run in &ctx.plan.runs[row.runs.start as usize..row.runs.end as usize] {
@@ -416,24 +409,23 @@ unsafe fn update_row<
             continue;
         }
         // A Gather step's bounced links: link i of the run (bit i) reads A[i] of the node
-        // itself, and the population whose destination is across that wall, ī, is written to
-        // A[i] of the node itself (where it is read next step, bounced, as fᵢ). A Local step's
-        // places are the node's own for every link.
-        let (mut from, mut to) = (read, write);
+        // itself, so the population whose destination is across that wall, ī, is written there
+        // (where it is read next step, bounced, as fᵢ). A Local step's places are the node's
+        // own for every link.
+        let mut from = read;
         if GATHER {
             let mut bounced = run.mask;
             while bounced != 0 {
                 let i = bounced.trailing_zeros() as usize;
                 bounced &= bounced - 1;
                 from[i] = (i * s + row_base) as isize;
-                to[OPP[i]] = (i * s + row_base) as isize;
             }
         }
         // A corrected row streams all its runs with the correction step (adding an empty
         // table changes nothing): one instantiation per row kind and SIMD level.
         unsafe {
             stream_run::<L, COLLIDE, MOMENTS, CORRECTED, F>(
-                ctx, &from, &to, row_base, x0, x1, correction,
+                ctx, &from, row_base, x0, x1, correction,
             )
         }
     }
@@ -452,7 +444,6 @@ unsafe fn stream_run<
 >(
     ctx: &Ctx<'_, F>,
     from: &[isize; Q],
-    to: &[isize; Q],
     row_base: usize,
     x0: usize,
     x1: usize,
@@ -460,15 +451,11 @@ unsafe fn stream_run<
 ) {
     let mut x = x0;
     while x + L <= x1 {
-        unsafe {
-            run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, to, row_base, x, correction)
-        };
+        unsafe { run_nodes::<L, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += L;
     }
     while x < x1 {
-        unsafe {
-            run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, to, row_base, x, correction)
-        };
+        unsafe { run_nodes::<1, COLLIDE, MOMENTS, CORRECT, F>(ctx, from, row_base, x, correction) };
         x += 1;
     }
 }
@@ -502,7 +489,7 @@ fn prefetch<const HINT: i32>(p: *const f64) {
 
 /// `L` nodes of one run starting at x: population i is read at `from[i] + x`, plus
 /// `correction[i]` with `CORRECT` (the bounce-back off a moving wall; `correction` is not read
-/// otherwise and may be empty), and written, after the collision, at `to[i] + x`.
+/// otherwise and may be empty), and written back, after the collision, in place (`finish`).
 #[inline(always)]
 unsafe fn run_nodes<
     const L: usize,
@@ -513,7 +500,6 @@ unsafe fn run_nodes<
 >(
     ctx: &Ctx<'_, F>,
     from: &[isize; Q],
-    to: &[isize; Q],
     row_base: usize,
     x: usize,
     correction: &[f64],
@@ -534,7 +520,7 @@ unsafe fn run_nodes<
             *fi = *fi + *c;
         }
     }
-    unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x, to, x as isize) };
+    unsafe { finish::<L, COLLIDE, MOMENTS, F>(ctx, &mut f, row_base + x, from, x as isize) };
 }
 
 /// One node of a Gather step whose neighbours wrap a periodic x edge: links marked in the plan
@@ -557,43 +543,37 @@ unsafe fn wrapping_node<const COLLIDE: bool, const MOMENTS: bool, F: ForceDensit
     let mask = ctx.plan.wall_links[node];
     let a = ctx.f.0 as *const f64;
     let mut f = [Lanes([0.0f64; 1]); Q];
-    let mut to = [node as isize; Q];
+    let mut from = [node as isize; Q];
     for i in 1..Q {
         // Where fᵢ comes from: bounced, slot i of the node itself; otherwise slot ī of the
         // (wrapped) node at −eᵢ.
-        let read = if mask & (1 << i) != 0 {
-            i * s + node
+        from[i] = if mask & (1 << i) != 0 {
+            (i * s + node) as isize
         } else {
             let sx = (x as isize - E[i][0] as isize).rem_euclid(nx) as usize;
-            OPP[i] * s + row.source_rows[i] as usize * ctx.nx + sx
-        };
-        // SAFETY: a place of the lattice (the plan's rows and wrapped x).
-        f[i].0[0] = unsafe { *a.add(read) };
-        // Where fᵢ* goes: across the wall at +eᵢ it stays at the node in slot ī; otherwise
-        // slot i of the (wrapped) node at +eᵢ.
-        to[i] = if mask & (1 << OPP[i]) != 0 {
-            (OPP[i] * s + node) as isize
-        } else {
-            let dx = (x as isize + E[i][0] as isize).rem_euclid(nx) as usize;
-            (i * s + row.source_rows[OPP[i]] as usize * ctx.nx + dx) as isize
+            (OPP[i] * s + row.source_rows[i] as usize * ctx.nx + sx) as isize
         };
     }
-    // SAFETY: the node's own rest slot.
-    f[0].0[0] = unsafe { *a.add(node) };
+    for (fi, p) in f.iter_mut().zip(from) {
+        // SAFETY: a place of the lattice (the node itself, or the plan's rows and wrapped x).
+        fi.0[0] = unsafe { *a.offset(p) };
+    }
     for (fi, c) in f.iter_mut().zip(correction) {
         fi.0[0] += *c;
     }
-    unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node, &to, 0) };
+    unsafe { finish::<1, COLLIDE, MOMENTS, F>(ctx, &mut f, node, &from, 0) };
 }
 
-/// Collides (if asked) `L` nodes starting at `node` and stores their populations at
-/// `to[i] + x` (population i).
+/// Collides (if asked) `L` nodes starting at `node` and writes them back in place: fᵢ* goes to
+/// `from[ī] + x`, the place ī was read from — in both step kinds, and for bounced links too, a
+/// node's 19 write places are its 19 read places (module documentation), fᵢ* taking the place
+/// f_ī came from.
 #[inline(always)]
 unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: ForceDensity>(
     ctx: &Ctx<'_, F>,
     f: &mut [Lanes<L>; Q],
     node: usize,
-    to: &[isize; Q],
+    from: &[isize; Q],
     x: isize,
 ) {
     if COLLIDE {
@@ -612,7 +592,7 @@ unsafe fn finish<const L: usize, const COLLIDE: bool, const MOMENTS: bool, F: Fo
     let a = ctx.f.0;
     for (i, fi) in f.iter().enumerate() {
         // SAFETY: a place of this node's (module documentation), inside the array.
-        let p = unsafe { a.offset(to[i] + x) };
+        let p = unsafe { a.offset(from[OPP[i]] + x) };
         if L > 1 {
             prefetch::<FOR_WRITE>(p.wrapping_add(PREFETCH_AHEAD));
         }
