@@ -22,8 +22,9 @@ import json
 import math
 import sys
 
-import h5py
 import numpy as np
+
+from capsule_results import open_capsule_results
 
 
 def main() -> int:
@@ -34,15 +35,10 @@ def main() -> int:
     parser.add_argument("--diameter", type=float, default=8.0, help="capsule diameter d")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
-    try:
-        f = h5py.File(args.results, "r")
-    except OSError as e:
-        print(f"{args.results}: cannot open as HDF5 ({e})", file=sys.stderr)
+    f = open_capsule_results(args.results)
+    if f is None:
         return 2
     with f:
-        if "capsules/series/centroid" not in f or "clogging" not in f:
-            print(f"{args.results}: no /capsules/series/centroid or /clogging (not a capsule run with a constriction)", file=sys.stderr)
-            return 2
         exit_z = args.exit if args.exit is not None else float(f["clogging"].attrs["exit_z"])
         steps = f["capsules/series/step"][:]
         centroid = f["capsules/series/centroid"][:]  # records x capsules x 3, NaN once removed

@@ -2,7 +2,8 @@
 # Files the figures of a decided paper case into reports/paper-runs/ (reports/paper-runs/README.md):
 # the PNGs drawn again from its results.h5 (`clogsim plot`), summary.json, the replayed clog
 # decision per window on both clocks and with the conservative watch rule (`clogsim decide`),
-# the capsules in the opening and at the entrance (scripts/opening_occupancy.py), and the whole
+# the capsules in the opening and at the entrance (scripts/opening_occupancy.py), the episodes of
+# the front row in the mouth of the opening and its jams (scripts/mouth_episodes.py), and the whole
 # results.h5, xz-compressed.
 #
 #   scripts/report-case.sh RUN_DIR [CLOGSIM] [DEST]
@@ -63,7 +64,8 @@ cp "$dir/summary.json" "$dest/$case_name-summary.json"
     done
 } >"$dest/$case_name-decide.txt"
 "$python" scripts/opening_occupancy.py "$results" >"$dest/$case_name-occupancy.txt"
+"$python" scripts/mouth_episodes.py "$results" >"$dest/$case_name-mouth.txt"
 xz -T2 -6 -c "$results" >"$dest/$case_name-results.h5.xz"
-for f in escapees.png top-view.png summary.json decide.txt occupancy.txt results.h5.xz; do
+for f in escapees.png top-view.png summary.json decide.txt occupancy.txt mouth.txt results.h5.xz; do
     echo "report-case: $dest/$case_name-$f ($(du -h "$dest/$case_name-$f" | cut -f1))"
 done

@@ -111,6 +111,7 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
         assert!(series.centroid[row - 1][k][2] < 30.0);
     }
     opening_occupancy_agrees(&s.results, &series);
+    mouth_episodes_agree(&s.results, &series);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
@@ -273,6 +274,65 @@ fn opening_occupancy_agrees(
         .as_f64()
         .unwrap();
     assert!(u > 0.0, "capsules move downstream in the opening: {u}");
+}
+
+/// `scripts/mouth_episodes.py` (h5py) reads the opening from the scene stored in the file —
+/// D = 12 centred in W = 16, faces at x = 1.5 and 13.5, block face z = 19.5, r = 3 — and counts
+/// the capsules in the mouth (z ∈ [15, 22.5), |x − 7.5| < 9) as the series read here does; the
+/// two capsules pass in one file, so no record is jammed, and the episodes tile the records.
+/// Skipped without h5py.
+fn mouth_episodes_agree(results: &std::path::Path, series: &coordinator::output::CapsuleSeries) {
+    let Some(python) = python_with("h5py, numpy", "the mouth-episodes script") else {
+        return;
+    };
+    let out = std::process::Command::new(python)
+        .arg(workspace().join("scripts/mouth_episodes.py"))
+        .arg(results)
+        .arg("--json")
+        .output()
+        .expect("run mouth_episodes.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let figures: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(figures["opening_x"], serde_json::json!([1.5, 13.5]));
+    assert_eq!(figures["face_z"], 19.5);
+    assert_eq!(figures["radius"], 3.0);
+    let in_mouth: Vec<usize> = series
+        .centroid
+        .iter()
+        .map(|row| {
+            row.iter()
+                .filter(|c| c[2] >= 15.0 && c[2] < 22.5 && (c[0] - 7.5).abs() < 9.0)
+                .count()
+        })
+        .collect();
+    let histogram = figures["records_with"].as_object().expect("records_with");
+    for (n, records) in histogram {
+        let n: usize = n.parse().unwrap();
+        let here = in_mouth.iter().filter(|&&c| c == n).count() as u64;
+        assert_eq!(
+            records.as_u64(),
+            Some(here),
+            "records with {n} in the mouth"
+        );
+    }
+    assert!(
+        in_mouth.iter().any(|&c| c >= 1),
+        "the capsules crossed the mouth"
+    );
+    assert_eq!(figures["jammed_records"], 0, "one file is not a jam");
+    let episodes = figures["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes[0]["from_step"], series.step[0]);
+    assert_eq!(
+        episodes.last().unwrap()["to_step"],
+        *series.step.last().unwrap()
+    );
+    for pair in episodes.windows(2) {
+        assert_eq!(pair[0]["ended"]["step"], pair[1]["from_step"]);
+    }
 }
 
 /// `clogsim decide`'s replay of the scene's criterion on the records of the file gives the

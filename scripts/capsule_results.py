@@ -1,0 +1,24 @@
+"""Opening a clogsim results.h5 of a capsule run with a constriction, for the analysis scripts
+beside this file (h5py only)."""
+
+import sys
+
+import h5py
+
+
+def open_capsule_results(path, needs=("capsules/series/centroid", "clogging")):
+    """The open h5py file at `path`, or None after saying on stderr why it cannot serve (not HDF5,
+    or without the datasets and groups in `needs`, as a run without capsules or without a
+    constriction)."""
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        print(f"{path}: cannot open as HDF5 ({e})", file=sys.stderr)
+        return None
+    missing = [n for n in needs if n not in f]
+    if missing:
+        f.close()
+        print(f"{path}: no /{', /'.join(missing)} (not a capsule run with a constriction)",
+              file=sys.stderr)
+        return None
+    return f
