@@ -23,8 +23,9 @@ z_face = start − ½, capsule radius r.
   one of them squeezing (a single capsule in the mouth is passing, or plugging it alone when
   D < d, and is not counted).
 - **Episodes**: maximal stretches of records with the same set of capsules in the mouth. Each
-  is printed (those lasting at least --min-steps) with its length in steps and in flow-through
-  times t_c on the run's own clock (/clogging/flow_throughs), the capsules with place and x at
+  is printed (those lasting at least --min-steps) with its length in steps and in free-flow
+  times t_c = V_c/Q_free (docs/CLOGGING.md; V_c from /clogging, Q_free the highest flow rate in
+  /timeseries/flow_rate — the same unit for every run, whichever clock it decided on), the capsules with place and x at
   its start, the smallest free width seen in it, whether it was jammed, and how it ended: who left the mouth (into the
   opening, z ≥ z_face + r; sideways or back) and who arrived.
 
@@ -91,7 +92,7 @@ def main() -> int:
                         help="print episodes at least this long (steps; default 20000)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
-    f = open_capsule_results(args.results, ("capsules/series/centroid", "clogging/flow_throughs"))
+    f = open_capsule_results(args.results, ("capsules/series/centroid", "clogging", "timeseries/flow_rate"))
     if f is None:
         return 2
     with f:
@@ -102,10 +103,12 @@ def main() -> int:
             return 2
         steps = f["capsules/series/step"][:]
         centroid = f["capsules/series/centroid"][:]  # records x capsules x 3, NaN once removed
-        clog_steps = f["clogging/step"][:]
-        clog_tau = f["clogging/flow_throughs"][:]
-    # τ (t_c on the run's clock) at each series record.
-    tau = np.interp(steps, clog_steps, clog_tau) if len(clog_steps) else np.zeros(len(steps))
+        flow = f["timeseries/flow_rate"][:]
+        opening_volume = float(f["clogging"].attrs["opening_volume"])
+    # Steps in free-flow times of the opening, t_c = V_c / Q_free.
+    q_free = float(np.nanmax(flow)) if len(flow) else float("nan")
+    steps_per_tc = opening_volume / q_free if q_free > 0 else float("nan")
+    tau = steps / steps_per_tc
     x_mid = 0.5 * (x_lo + x_hi)
     x, z = centroid[:, :, 0], centroid[:, :, 2]
     with np.errstate(invalid="ignore"):
@@ -153,6 +156,7 @@ def main() -> int:
         "opening_x": [x_lo, x_hi],
         "face_z": z_face,
         "radius": r,
+        "steps_per_flow_through": steps_per_tc,
         "records_with": {str(n): int((counts == n).sum()) for n in range(int(counts.max()) + 1)}
         if len(counts) else {},
         "jammed_records": int(jam.sum()),
@@ -163,7 +167,8 @@ def main() -> int:
         print(json.dumps(figures))
         return 0
     print(f"{args.results}: {len(steps)} records, steps {steps[0]}..{steps[-1]}; opening x in "
-          f"[{x_lo:g}, {x_hi:g}], block face z = {z_face:g}, r = {r:g}")
+          f"[{x_lo:g}, {x_hi:g}], block face z = {z_face:g}, r = {r:g}; t_c = V_c/Q_free = "
+          f"{steps_per_tc:.4g} steps")
     print("  capsules in the mouth: " + "  ".join(
         f"{n}: {100.0 * c / len(steps):5.1f} %" for n, c in figures["records_with"].items()))
     print(f"  jammed (≥ 2 side by side, free width < d = {2 * r:g}): {figures['jammed_records']} of "
