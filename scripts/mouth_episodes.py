@@ -28,6 +28,8 @@ z_face = start − ½, capsule radius r.
   /timeseries/flow_rate — the same unit for every run, whichever clock it decided on), the capsules with place and x at
   its start, the smallest free width seen in it, whether it was jammed, and how it ended: who left the mouth (into the
   opening, z ≥ z_face + r; sideways or back) and who arrived.
+- **Jams**: maximal stretches of jammed records, whoever the capsules (one may leave and another
+  take its place while the mouth stays jammed): how many, the longest, and how each ended.
 
     python3 scripts/mouth_episodes.py RESULTS.h5 [--min-steps 20000] [--json]
 
@@ -150,7 +152,25 @@ def main() -> int:
                 "ended": ended,
             })
             start = k
-    jammed = [e for e in episodes if e["jammed"]]
+    jams = []
+    k = 0
+    while k < len(steps):
+        if not jam[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(steps) and jam[j + 1]:
+            j += 1
+        ended = None
+        if j + 1 < len(steps):
+            gone = np.flatnonzero(in_mouth[j] & ~in_mouth[j + 1])
+            ended = {"step": int(steps[j + 1]),
+                     "into_opening": [int(i) for i in gone
+                                      if np.isfinite(z[j + 1, i]) and z[j + 1, i] >= z_face + r]}
+        jams.append({"from_step": int(steps[k]), "to_step": int(steps[j]),
+                     "steps": int(steps[j] - steps[k]), "flow_throughs": float(tau[j] - tau[k]),
+                     "ended": ended})
+        k = j + 1
     figures = {
         "records": int(len(steps)),
         "opening_x": [x_lo, x_hi],
@@ -160,7 +180,8 @@ def main() -> int:
         "records_with": {str(n): int((counts == n).sum()) for n in range(int(counts.max()) + 1)}
         if len(counts) else {},
         "jammed_records": int(jam.sum()),
-        "longest_jam": max(jammed, key=lambda e: e["steps"]) if jammed else None,
+        "jams": jams,
+        "longest_jam": max(jams, key=lambda e: e["steps"]) if jams else None,
         "episodes": episodes,
     }
     if args.json:
@@ -186,9 +207,19 @@ def main() -> int:
         flag = "  JAMMED" if e["jammed"] else ""
         print(f"  {e['from_step']:>9}..{e['to_step']:<9} {e['steps']:>8} steps {e['flow_throughs']:5.2f} t_c  "
               f"{who}  free ≥ {e['min_free_width']:.1f}{flag}; {end}")
-    if figures["longest_jam"]:
+    if jams:
         e = figures["longest_jam"]
-        print(f"  longest jam: {e['steps']} steps ({e['flow_throughs']:.2f} t_c) from {e['from_step']}")
+        ended = [j["ended"] for j in jams if j["ended"]]
+        into = sum(1 for x in ended if x["into_opening"])
+        print(f"  jams: {len(jams)}; longest {e['steps']} steps ({e['flow_throughs']:.2f} t_c), "
+              f"{e['from_step']}..{e['to_step']}"
+              + (f", ended at {e['ended']['step']}" + (" by #" + ", #".join(map(str, e["ended"]["into_opening"]))
+                 + " going into the opening" if e["ended"]["into_opening"] else "") if e["ended"] else ", to the end of the file"))
+        print(f"  of the {len(ended)} jams that ended, {into} ended with a capsule of the mouth going into the opening")
+        long_jams = [j for j in jams if j["flow_throughs"] >= 0.5]
+        if long_jams:
+            print("  jams of 0.5 t_c or more: " + ", ".join(
+                f"{j['from_step']}..{j['to_step']} ({j['flow_throughs']:.2f})" for j in long_jams))
     return 0
 
 
