@@ -324,6 +324,7 @@ fn mouth_episodes_agree(results: &std::path::Path, series: &coordinator::output:
         "the capsules crossed the mouth"
     );
     assert_eq!(figures["jammed_records"], 0, "one file is not a jam");
+    assert_eq!(figures["jams"].as_array().map(Vec::len), Some(0));
     let episodes = figures["episodes"].as_array().expect("episodes");
     assert_eq!(episodes[0]["from_step"], series.step[0]);
     assert_eq!(
