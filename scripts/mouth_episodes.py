@@ -107,6 +107,9 @@ def main() -> int:
         centroid = f["capsules/series/centroid"][:]  # records x capsules x 3, NaN once removed
         flow = f["timeseries/flow_rate"][:]
         opening_volume = float(f["clogging"].attrs["opening_volume"])
+    if len(steps) == 0:
+        print(f"{args.results}: no capsule records yet", file=sys.stderr)
+        return 2
     # Steps in free-flow times of the opening, t_c = V_c / Q_free.
     q_free = float(np.nanmax(flow)) if len(flow) else float("nan")
     steps_per_tc = opening_volume / q_free if q_free > 0 else float("nan")
