@@ -7,9 +7,9 @@ import h5py
 
 
 def open_capsule_results(path, needs=("capsules/series/centroid", "clogging")):
-    """The open h5py file at `path`, or None after saying on stderr why it cannot serve (not HDF5,
-    or without the datasets and groups in `needs`, as a run without capsules or without a
-    constriction)."""
+    """The open h5py file at `path`, or None after saying on stderr why it cannot serve (not HDF5;
+    without the datasets and groups in `needs`, as a run without capsules or without a
+    constriction; or without a capsule record yet)."""
     try:
         f = h5py.File(path, "r")
     except OSError as e:
@@ -20,5 +20,9 @@ def open_capsule_results(path, needs=("capsules/series/centroid", "clogging")):
         f.close()
         print(f"{path}: no /{', /'.join(missing)} (not a capsule run with a constriction)",
               file=sys.stderr)
+        return None
+    if "capsules/series/step" not in f or f["capsules/series/step"].shape[0] == 0:
+        f.close()
+        print(f"{path}: no capsule records yet", file=sys.stderr)
         return None
     return f

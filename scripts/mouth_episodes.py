@@ -65,7 +65,7 @@ def geometry(f, name):
     caps = scene.get("capsules")
     if c is None or caps is None:
         raise ValueError(f"{name}: the scene has no [geometry.constriction] or no [capsules]")
-    r = float(caps.get("radius", 4.0))
+    r = float(caps["radius"])
     if "width" in c:
         d_open = int(c["width"])
     else:
@@ -85,6 +85,16 @@ def free_width(lo, hi, xs, r):
         if at >= hi:
             break
     return max(best, hi - at) if at < hi else best
+
+
+def runs(values):
+    """(start, end) index pairs, end exclusive, of the maximal stretches of equal consecutive
+    `values` (compared with `==`, or element-wise for arrays)."""
+    start = 0
+    for k in range(1, len(values) + 1):
+        if k == len(values) or not np.array_equal(values[k], values[start]):
+            yield start, k
+            start = k
 
 
 def main() -> int:
@@ -107,9 +117,6 @@ def main() -> int:
         centroid = f["capsules/series/centroid"][:]  # records x capsules x 3, NaN once removed
         flow = f["timeseries/flow_rate"][:]
         opening_volume = float(f["clogging"].attrs["opening_volume"])
-    if len(steps) == 0:
-        print(f"{args.results}: no capsule records yet", file=sys.stderr)
-        return 2
     # Steps in free-flow times of the opening, t_c = V_c / Q_free.
     q_free = float(np.nanmax(flow)) if len(flow) else float("nan")
     steps_per_tc = opening_volume / q_free if q_free > 0 else float("nan")
@@ -126,62 +133,52 @@ def main() -> int:
     counts = in_mouth.sum(axis=1)
     spread = np.array([np.ptp(x[k, in_mouth[k]]) if counts[k] >= 2 else 0.0 for k in range(len(steps))])
     jam = (counts >= 2) & (spread >= r) & (widths < 2.0 * r)
+    def stretch(start, end):
+        """The common fields of a stretch of records start..end − 1."""
+        return {"from_step": int(steps[start]), "to_step": int(steps[end - 1]),
+                "steps": int(steps[end - 1] - steps[start]),
+                "flow_throughs": float(tau[end - 1] - tau[start])}
+
+    def left_mouth(start, end):
+        """The capsules in the mouth at record start that are out of it at record end, with
+        where they went: into the opening, removed, or aside (sideways or back)."""
+        gone = np.flatnonzero(in_mouth[start] & ~in_mouth[end])
+        return [{"capsule": int(i),
+                 "to": "removed" if not np.isfinite(z[end, i])
+                 else ("opening" if z[end, i] >= z_face + r else "aside")} for i in gone]
+
+    n_records = len(steps)
     episodes = []
-    start = 0
-    for k in range(1, len(steps) + 1):
-        if k == len(steps) or not np.array_equal(in_mouth[k], in_mouth[start]):
-            members = [int(i) for i in np.flatnonzero(in_mouth[start])]
-            ended = None
-            if k < len(steps):
-                left_mouth = [int(i) for i in np.flatnonzero(in_mouth[start] & ~in_mouth[k])]
-                arrived = [int(i) for i in np.flatnonzero(in_mouth[k] & ~in_mouth[start])]
-                ended = {
-                    "step": int(steps[k]),
-                    "left": [{"capsule": i,
-                              "to": "removed" if not np.isfinite(z[k, i])
-                              else ("opening" if z[k, i] >= z_face + r else "aside")}
-                             for i in left_mouth],
-                    "arrived": arrived,
-                }
-            episodes.append({
-                "from_step": int(steps[start]),
-                "to_step": int(steps[k - 1]),
-                "steps": int(steps[k - 1] - steps[start]),
-                "flow_throughs": float(tau[k - 1] - tau[start]),
-                "capsules": [{"capsule": i, "place": place(x[start, i]), "x": float(x[start, i]),
-                              "z": float(z[start, i])} for i in members],
-                "min_free_width": float(widths[start:k].min()),
-                "jammed": bool(jam[start:k].all()),
-                "ended": ended,
-            })
-            start = k
-    jams = []
-    k = 0
-    while k < len(steps):
-        if not jam[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < len(steps) and jam[j + 1]:
-            j += 1
+    for start, end in runs(in_mouth):
         ended = None
-        if j + 1 < len(steps):
-            gone = np.flatnonzero(in_mouth[j] & ~in_mouth[j + 1])
-            ended = {"step": int(steps[j + 1]),
-                     "into_opening": [int(i) for i in gone
-                                      if np.isfinite(z[j + 1, i]) and z[j + 1, i] >= z_face + r]}
-        jams.append({"from_step": int(steps[k]), "to_step": int(steps[j]),
-                     "steps": int(steps[j] - steps[k]), "flow_throughs": float(tau[j] - tau[k]),
-                     "ended": ended})
-        k = j + 1
+        if end < n_records:
+            ended = {"step": int(steps[end]), "left": left_mouth(start, end),
+                     "arrived": [int(i) for i in np.flatnonzero(in_mouth[end] & ~in_mouth[start])]}
+        episodes.append({
+            **stretch(start, end),
+            "capsules": [{"capsule": int(i), "place": place(x[start, i]), "x": float(x[start, i]),
+                          "z": float(z[start, i])} for i in np.flatnonzero(in_mouth[start])],
+            "min_free_width": float(widths[start:end].min()),
+            "jammed": bool(jam[start:end].all()),
+            "ended": ended,
+        })
+    jams = []
+    for start, end in runs(jam):
+        if not jam[start]:
+            continue
+        ended = None
+        if end < n_records:
+            ended = {"step": int(steps[end]),
+                     "into_opening": [g["capsule"] for g in left_mouth(end - 1, end)
+                                      if g["to"] == "opening"]}
+        jams.append({**stretch(start, end), "ended": ended})
     figures = {
         "records": int(len(steps)),
         "opening_x": [x_lo, x_hi],
         "face_z": z_face,
         "radius": r,
         "steps_per_flow_through": steps_per_tc,
-        "records_with": {str(n): int((counts == n).sum()) for n in range(int(counts.max()) + 1)}
-        if len(counts) else {},
+        "records_with": {str(n): int((counts == n).sum()) for n in range(int(counts.max()) + 1)},
         "jammed_records": int(jam.sum()),
         "jams": jams,
         "longest_jam": max(jams, key=lambda e: e["steps"]) if jams else None,
@@ -214,10 +211,14 @@ def main() -> int:
         e = figures["longest_jam"]
         ended = [j["ended"] for j in jams if j["ended"]]
         into = sum(1 for x in ended if x["into_opening"])
+        if e["ended"] is None:
+            how = ", to the end of the file"
+        else:
+            how = f", ended at {e['ended']['step']}"
+            if e["ended"]["into_opening"]:
+                how += " by #" + ", #".join(map(str, e["ended"]["into_opening"])) + " going into the opening"
         print(f"  jams: {len(jams)}; longest {e['steps']} steps ({e['flow_throughs']:.2f} t_c), "
-              f"{e['from_step']}..{e['to_step']}"
-              + (f", ended at {e['ended']['step']}" + (" by #" + ", #".join(map(str, e["ended"]["into_opening"]))
-                 + " going into the opening" if e["ended"]["into_opening"] else "") if e["ended"] else ", to the end of the file"))
+              f"{e['from_step']}..{e['to_step']}{how}")
         print(f"  of the {len(ended)} jams that ended, {into} ended with a capsule of the mouth going into the opening")
         long_jams = [j for j in jams if j["flow_throughs"] >= 0.5]
         if long_jams:

@@ -45,9 +45,6 @@ def main() -> int:
         escape_step = f["clogging/escape_step"][:]
         deformation = f["capsules/series/taylor_deformation"][:]  # records x capsules
         speed = f["capsules/series/velocity"][:, :, 2]
-    if len(steps) == 0:
-        print(f"{args.results}: no capsule records yet", file=sys.stderr)
-        return 2
     n = centroid.shape[1]
     z = centroid[:, :, 2]
     with np.errstate(invalid="ignore"):

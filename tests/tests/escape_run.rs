@@ -211,6 +211,28 @@ fn capsules_reaching_the_outlet_are_removed_and_do_not_come_back() {
     assert_eq!(ids, [0, 1]);
 }
 
+/// The JSON that `scripts/<script>` (an h5py analysis script) prints for `results` with `args`;
+/// `None` (the check skipped, and said so) without h5py and numpy. Panics if the script fails.
+fn script_json(
+    script: &str,
+    results: &std::path::Path,
+    args: &[&str],
+) -> Option<serde_json::Value> {
+    let python = python_with("h5py, numpy", &format!("scripts/{script}"))?;
+    let out = std::process::Command::new(python)
+        .arg(workspace().join("scripts").join(script))
+        .arg(results)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("run {script}: {e}"));
+    assert!(
+        out.status.success(),
+        "{script}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{script} JSON: {e}")))
+}
+
 /// `scripts/opening_occupancy.py` (h5py) on a results file counts the capsules in the opening
 /// (z ∈ [20, 30) here) and abreast in its first diameter (z ∈ [20, 26)) as the series read here
 /// does; skipped without h5py.
@@ -218,21 +240,13 @@ fn opening_occupancy_agrees(
     results: &std::path::Path,
     series: &coordinator::output::CapsuleSeries,
 ) {
-    let Some(python) = python_with("h5py, numpy", "the opening-occupancy script") else {
+    let Some(figures) = script_json(
+        "opening_occupancy.py",
+        results,
+        &["--start", "20", "--diameter", "6", "--json"],
+    ) else {
         return;
     };
-    let out = std::process::Command::new(python)
-        .arg(workspace().join("scripts/opening_occupancy.py"))
-        .arg(results)
-        .args(["--start", "20", "--diameter", "6", "--json"])
-        .output()
-        .expect("run opening_occupancy.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let figures: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let count = |lo: f64, hi: f64| -> Vec<u64> {
         series
             .centroid
@@ -282,21 +296,9 @@ fn opening_occupancy_agrees(
 /// two capsules pass in one file, so no record is jammed, and the episodes tile the records.
 /// Skipped without h5py.
 fn mouth_episodes_agree(results: &std::path::Path, series: &coordinator::output::CapsuleSeries) {
-    let Some(python) = python_with("h5py, numpy", "the mouth-episodes script") else {
+    let Some(figures) = script_json("mouth_episodes.py", results, &["--json"]) else {
         return;
     };
-    let out = std::process::Command::new(python)
-        .arg(workspace().join("scripts/mouth_episodes.py"))
-        .arg(results)
-        .arg("--json")
-        .output()
-        .expect("run mouth_episodes.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let figures: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(figures["opening_x"], serde_json::json!([1.5, 13.5]));
     assert_eq!(figures["face_z"], 19.5);
     assert_eq!(figures["radius"], 3.0);
