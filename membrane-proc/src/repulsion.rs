@@ -45,12 +45,18 @@
 //! outer x faces) never push. A node that has penetrated a boundary (signed distance ≤ 0) is
 //! pushed back along the normal of the nearest fluid-facing face.
 //!
+//! With `capsules.wall_repulsion = "solid-nodes"` the boundaries push instead from each solid
+//! lattice node within δ₀, the paper's wording (module `solid_nodes`): a corrugated wall whose
+//! repulsion reaches only δ₀ − ½ into the fluid.
+//!
 //! Very small distances are clamped to [`Repulsion::min_distance`] before the force is
 //! evaluated, so that overlapping or penetrating nodes get a large but finite push; such
 //! contacts are counted in [`RepulsionStats::clamped`] (none must occur in a healthy run).
 
 use nalgebra::Vector3;
-use protocol::scene::{Axis, Capsules, Scene, opening_width};
+use protocol::scene::{Axis, Capsules, Scene, WallRepulsion, opening_width};
+
+mod solid_nodes;
 
 /// Default [`Repulsion::min_distance`] as a fraction of the range δ₀.
 pub const DEFAULT_MIN_DISTANCE_FRACTION: f64 = 0.1;
@@ -92,6 +98,9 @@ pub struct Repulsion {
     /// Distances below this (lattice units) are evaluated as this distance: caps the force of
     /// overlapping nodes at ε̄ [(1/d_min)² − (1/δ₀)²]. Default δ₀ · [`DEFAULT_MIN_DISTANCE_FRACTION`].
     pub min_distance: f64,
+    /// What d is measured from at the solid boundaries: the nearest surface point (default) or
+    /// each solid lattice node (see [`WallRepulsion`]).
+    pub wall: WallRepulsion,
 }
 
 impl Repulsion {
@@ -101,12 +110,20 @@ impl Repulsion {
             strength,
             range,
             min_distance: DEFAULT_MIN_DISTANCE_FRACTION * range,
+            wall: WallRepulsion::Surface,
         }
     }
 
-    /// The law of a scene's capsules (`repulsion_strength`, `repulsion_range`).
+    /// The same law with d measured from `wall` at the solid boundaries.
+    pub fn with_wall(self, wall: WallRepulsion) -> Repulsion {
+        Repulsion { wall, ..self }
+    }
+
+    /// The law of a scene's capsules (`repulsion_strength`, `repulsion_range`,
+    /// `wall_repulsion`).
     pub fn from_capsules(capsules: &Capsules) -> Repulsion {
         Repulsion::new(capsules.repulsion_strength, capsules.repulsion_range)
+            .with_wall(capsules.wall_repulsion)
     }
 
     /// |F| at distance d: ε̄ [(1/d)² − (1/δ₀)²] for d < δ₀ (d clamped below at `min_distance`),
@@ -722,8 +739,25 @@ fn check_lengths(
     Ok(())
 }
 
-/// Node–boundary part for the given nodes (non-finite nodes are skipped).
+/// Node–boundary part for the given nodes (non-finite nodes are skipped), with d measured as
+/// `rep.wall` says.
 fn add_wall_repulsion(
+    rep: &Repulsion,
+    walls: &Walls,
+    positions: &[Vector3<f64>],
+    forces: &mut [Vector3<f64>],
+    stats: &mut RepulsionStats,
+) {
+    match rep.wall {
+        WallRepulsion::Surface => add_surface_repulsion(rep, walls, positions, forces, stats),
+        WallRepulsion::SolidNodes => {
+            solid_nodes::add_solid_node_repulsion(rep, walls, positions, forces, stats)
+        }
+    }
+}
+
+/// Node–boundary part with d the distance to the nearest surface point of each boundary.
+fn add_surface_repulsion(
     rep: &Repulsion,
     walls: &Walls,
     positions: &[Vector3<f64>],

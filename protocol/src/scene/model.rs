@@ -202,6 +202,11 @@ pub struct Capsules {
     /// δ₀: range of the repulsion.
     #[serde(default = "default_repulsion_range")]
     pub repulsion_range: f64,
+    /// What a capsule node is repelled from at the solid boundaries: the nearest point of the
+    /// solid surface (`"surface"`, the default) or each solid lattice node within δ₀
+    /// (`"solid-nodes"`, the paper's wording).
+    #[serde(default, skip_serializing_if = "WallRepulsion::is_surface")]
+    pub wall_repulsion: WallRepulsion,
     /// Where and how the capsules are placed at the start.
     pub placement: Placement,
     /// What happens to a capsule at the downstream end of the periodic channel.
@@ -211,6 +216,36 @@ pub struct Capsules {
     /// reaches z ≥ z_out is removed from the simulation. Default L − d (SPEC.md §1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub outlet_z: Option<f64>,
+}
+
+/// What the short-range repulsion F = ε̄[(1/d)² − (1/δ₀)²] d̂ measures d from at the solid
+/// boundaries (channel walls and constriction blocks), SPEC.md §3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WallRepulsion {
+    /// d is the distance to the nearest point of the solid surface (the half-way bounce-back
+    /// planes, half a node outside the outermost fluid nodes, and the block boxes; edges
+    /// rounded). The surface is smooth: it pushes along its normal only, so a capsule slides
+    /// along a wall without resistance but the fluid's.
+    #[default]
+    Surface,
+    /// d is the distance to each solid lattice node within δ₀, and the forces of all of them
+    /// add up — the paper's wording ("the distance between particle i and the solid node j on
+    /// the wall"). The first solid nodes lie half a node beyond the surface, so the repulsion
+    /// reaches δ₀ − ½ into the fluid, and it is corrugated with the lattice period Δx = 1 along
+    /// the wall: a node pressed against a wall also feels a tangential force towards the
+    /// nearest point between solid nodes. Measured in the demo (reports/paper-runs/README.md,
+    /// "Does a two-capsule arch hold in this model?"): membranes come 0.37 Δx past the surface,
+    /// the opening is in effect about one node wider, and the corrugation holds no arch.
+    SolidNodes,
+}
+
+impl WallRepulsion {
+    /// Whether this is the default [`WallRepulsion::Surface`] (left out of serialized scenes,
+    /// so that scenes written before the field existed read and hash the same).
+    pub fn is_surface(&self) -> bool {
+        matches!(self, WallRepulsion::Surface)
+    }
 }
 
 /// Handling of capsules that reach the downstream end of the channel (z is periodic for the
