@@ -789,6 +789,12 @@ fn print_summary(summary: &RunSummary, out_dir: &std::path::Path) {
                 .map_or(String::new(), |t| format!(", T_evac = {t} steps")),
             c.reason
         );
+        if let Some(l) = c.late_clearing() {
+            println!(
+                "  after the decision: the blockage that decided it ended at step {} ({:.2} t_c), so it was transient; N = {}/{} at the end",
+                l.end_step, l.flow_throughs, c.escapees, c.capsules
+            );
+        }
     }
     if let Some(h) = &summary.health {
         println!(

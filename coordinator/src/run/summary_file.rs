@@ -8,6 +8,7 @@ use protocol::messages::{ICEORYX2_VERSION, PROTOCOL_VERSION};
 use protocol::scene::{Derived, Scene};
 use serde::Serialize;
 
+use super::late_clearing::LateClearing;
 use super::{RunError, RunSummary};
 use crate::clog::{EscapeFlux, middle_half_flux};
 use crate::output::OutputError;
@@ -56,6 +57,10 @@ struct Summary<'a> {
     /// dN/dt over the middle half of the escapes (docs/CLOGGING.md), once ⌈3N/4⌉ escaped.
     escape_flux: Option<EscapeFlux>,
     blockages: Option<Vec<Blockage>>,
+    /// With `--run-on`: the blockage that decided the run *clogged* ended later (progress came
+    /// back); absent otherwise. The decision itself is never revised.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cleared_after_decision: Option<LateClearing>,
     /// τ: flow-through times of the opening over the run, on `clock`.
     flow_throughs: Option<f64>,
     /// The clock of τ and of the window: `free-flow` or `flow` (docs/CLOGGING.md).
@@ -135,6 +140,7 @@ pub fn write_summary(
                 })
                 .collect()
         }),
+        cleared_after_decision: clog.and_then(|c| c.late_clearing()),
         flow_throughs: clog.map(|c| c.flow_throughs),
         clock: clog.map(|c| c.clock),
         peak_flow: clog.and_then(|c| c.peak_flow),
