@@ -17,6 +17,7 @@ use protocol::scene::{ClogCriterion, validate};
 use crate::clog::{ClogRecord, ClogState, ClogWatch};
 use crate::plot::PlotError;
 use crate::plot::read::Results;
+use crate::run::deciding_blockage_end;
 
 /// The criterion replayed over every record of a results file.
 #[derive(Debug, Clone)]
@@ -32,10 +33,12 @@ pub struct Replay {
 impl Replay {
     /// The longest stretch without progress in the replay, in flow-through times of the
     /// opening, and the step at which it reached that length — where it ends, or the last record
-    /// if it is still going on (`None`: no record).
+    /// if it is still going on (`None`: no record). Records after the last capsule left the
+    /// channel do not count: with nothing left to move, "no progress" means nothing.
     pub fn longest_still(&self) -> Option<(f64, u64)> {
         self.records
             .iter()
+            .filter(|r| r.present > 0)
             .map(|r| (r.since_progress, r.step))
             .fold(None, |best, (t, s)| match best {
                 Some((b, _)) if b >= t => best,
@@ -48,7 +51,31 @@ impl Replay {
         let w = &self.watch;
         let total = w.escape_steps().len();
         match (w.decision(), self.records.last()) {
-            (Some(d), _) => format!("{} at step {}: {}", d.state.name(), d.step, d.reason),
+            (Some(d), _) => {
+                let cleared = (d.state == ClogState::Clogged)
+                    .then(|| {
+                        deciding_blockage_end(
+                            d.step,
+                            w.blockages()
+                                .iter()
+                                .map(|b| (b.start_step, b.end_step, b.flow_throughs)),
+                        )
+                    })
+                    .flatten()
+                    .map(|l| {
+                        format!(
+                            "; the blockage that decided it ended at step {} ({:.2} t_c): it was transient",
+                            l.end_step, l.flow_throughs
+                        )
+                    })
+                    .unwrap_or_default();
+                format!(
+                    "{} at step {}: {}{cleared}",
+                    d.state.name(),
+                    d.step,
+                    d.reason
+                )
+            }
             (None, Some(last)) => format!(
                 "undecided at the last record (step {}): N = {} of {total}, {:.2} t_c since the last progress, τ = {:.2} t_c",
                 last.step, last.escapees, last.since_progress, last.flow_throughs
@@ -146,4 +173,39 @@ pub fn replay(path: &Path, criterion: &ClogCriterion) -> Result<Replay, PlotErro
         records,
         watch,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::scene::paper_scene;
+
+    fn record(step: u64, escapees: usize, present: usize, since_progress: f64) -> ClogRecord {
+        ClogRecord {
+            step,
+            escapees,
+            present,
+            flow_throughs: step as f64 / 100.0,
+            since_progress,
+        }
+    }
+
+    /// After the last capsule has left there is nothing to make progress: the stretch that runs
+    /// on to the end of a run kept going past its evacuation is not a stretch without progress.
+    #[test]
+    fn longest_still_ignores_an_empty_channel() {
+        let scene = paper_scene(2, 1.25, 0.001, 1, 1000).expect("the paper scene is valid");
+        let replay = Replay {
+            criterion: scene.run.clog.clone(),
+            records: vec![
+                record(100, 0, 2, 0.5),
+                record(200, 0, 2, 1.5),
+                record(300, 1, 1, 0.0),
+                record(400, 2, 0, 0.0),
+                record(900, 2, 0, 6.0),
+            ],
+            watch: ClogWatch::for_scene(&scene).expect("a paper scene has a constriction"),
+        };
+        assert_eq!(replay.longest_still(), Some((1.5, 200)));
+    }
 }

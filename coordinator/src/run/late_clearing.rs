@@ -14,6 +14,23 @@ pub struct LateClearing {
     pub flow_throughs: f64,
 }
 
+/// The blockage that decided a clog at step `clogged_at`, if it later ended: the one of
+/// `blockages` (start step, end step, length in t_c) that was running at that step.
+pub fn deciding_blockage_end(
+    clogged_at: u64,
+    blockages: impl IntoIterator<Item = (u64, Option<u64>, f64)>,
+) -> Option<LateClearing> {
+    blockages
+        .into_iter()
+        .find(|(start, end, _)| *start <= clogged_at && end.is_none_or(|e| e >= clogged_at))
+        .and_then(|(_, end, flow_throughs)| {
+            end.map(|end_step| LateClearing {
+                end_step,
+                flow_throughs,
+            })
+        })
+}
+
 impl ClogSummary {
     /// The blockage that decided this run *clogged*, if it later ended; `None` for any other
     /// state, or while the deciding blockage lasts.
@@ -21,16 +38,7 @@ impl ClogSummary {
         if self.state != "clogged" {
             return None;
         }
-        let decided = self.decided_step?;
-        self.blockages
-            .iter()
-            .find(|(start, end, _)| *start <= decided && end.is_none_or(|e| e >= decided))
-            .and_then(|&(_, end, flow_throughs)| {
-                end.map(|end_step| LateClearing {
-                    end_step,
-                    flow_throughs,
-                })
-            })
+        deciding_blockage_end(self.decided_step?, self.blockages.iter().copied())
     }
 }
 

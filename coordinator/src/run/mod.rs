@@ -35,7 +35,7 @@ use bookkeeping::Bookkeeping;
 pub use bookkeeping::checkpoint_dir;
 use capsule_recorder::CapsuleRecorder;
 use fluid_link::FluidLink;
-pub use late_clearing::LateClearing;
+pub use late_clearing::{LateClearing, deciding_blockage_end};
 use membrane_link::MembraneLink;
 use observables_port::ObservablesPort;
 use participant::{Participant, wait_all};
