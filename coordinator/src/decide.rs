@@ -52,16 +52,16 @@ impl Replay {
         let total = w.escape_steps().len();
         match (w.decision(), self.records.last()) {
             (Some(d), _) => {
-                let cleared = (d.state == ClogState::Clogged)
-                    .then(|| {
-                        deciding_blockage_end(
-                            d.step,
-                            w.blockages()
-                                .iter()
-                                .map(|b| (b.start_step, b.end_step, b.flow_throughs)),
-                        )
-                    })
-                    .flatten()
+                let late = if d.state == ClogState::Clogged {
+                    let blockages = w.blockages().iter();
+                    deciding_blockage_end(
+                        d.step,
+                        blockages.map(|b| (b.start_step, b.end_step, b.flow_throughs)),
+                    )
+                } else {
+                    None
+                };
+                let cleared = late
                     .map(|l| {
                         format!(
                             "; the blockage that decided it ended at step {} ({:.2} t_c): it was transient",

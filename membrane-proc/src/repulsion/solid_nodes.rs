@@ -28,28 +28,14 @@ use super::{Repulsion, RepulsionStats, Walls, finite};
 /// Depth inside the solid (lattice units) of the first layer of solid nodes.
 const FIRST_SOLID_LAYER_DEPTH: f64 = 0.5;
 
-impl Walls {
-    /// Whether the lattice node with integer coordinates `q` (any periodic image) is solid:
-    /// beyond the outermost fluid node on a bounded axis, or inside a constriction block.
-    pub(super) fn is_solid_node(&self, q: [i64; 3]) -> bool {
-        let p = [q[0] as f64, q[1] as f64, q[2] as f64];
-        for (a, x) in p.iter().enumerate() {
-            if !self.periodic[a] && (*x < 0.0 || *x > self.size[a] - 1.0) {
-                return true;
-            }
-        }
-        self.blocks.iter().any(|b| {
-            (0..3).all(|a| {
-                let x = if b.lo[a].is_finite() && b.hi[a].is_finite() {
-                    let centre = 0.5 * (b.lo[a] + b.hi[a]);
-                    centre + self.wrap(a, p[a] - centre)
-                } else {
-                    p[a]
-                };
-                x > b.lo[a] && x < b.hi[a]
-            })
-        })
-    }
+/// Whether the lattice node at `q` (integer coordinates, any periodic image) is solid: beyond a
+/// channel wall or inside a constriction block. Lattice nodes never lie on the half-way
+/// surfaces, so the sign of the signed surface distance decides (the smallest positive range
+/// lets every boundary the node is outside of return at once).
+fn is_solid_node(walls: &Walls, q: &Vector3<f64>) -> bool {
+    walls
+        .distance(q, f64::MIN_POSITIVE)
+        .is_some_and(|(d, _)| d < 0.0)
 }
 
 /// Adds the solid-node wall repulsion of every finite node in `positions` to `forces`.
@@ -95,9 +81,10 @@ pub(super) fn add_solid_node_repulsion(
         for k in lo[2]..=hi[2] {
             for j in lo[1]..=hi[1] {
                 for i in lo[0]..=hi[0] {
-                    let r = Vector3::new(p.x - i as f64, p.y - j as f64, p.z - k as f64);
+                    let q = Vector3::new(i as f64, j as f64, k as f64);
+                    let r = p - q;
                     let d2 = r.norm_squared();
-                    if d2 >= reach2 || !walls.is_solid_node([i, j, k]) {
+                    if d2 >= reach2 || !is_solid_node(walls, &q) {
                         continue;
                     }
                     let d = d2.sqrt();
