@@ -41,6 +41,8 @@ pub struct MembraneBench {
     pub triangles: usize,
     /// Nodes in all.
     pub nodes: usize,
+    /// Contact friction μ (None: the paper's frictionless contacts).
+    pub friction: Option<f64>,
     /// Rows per thread count.
     pub rows: Vec<MembraneBenchRow>,
 }
@@ -56,12 +58,22 @@ pub enum MembraneBenchError {
     Capsules(#[from] CapsuleError),
 }
 
-/// Runs `repeats` timed batches of 10 evaluations per thread count.
+/// Runs `repeats` timed batches of 10 evaluations per thread count; with `friction` = Some(μ)
+/// the capsules have contact friction of coefficient μ (default stiffness), whose pass is timed
+/// with the repulsion (the springs stay loaded at fixed positions: the cost of the lookups and
+/// forces, not of contacts forming).
 pub fn bench_membrane(
     repeats: usize,
     all_threads: usize,
+    friction: Option<f64>,
 ) -> Result<MembraneBench, MembraneBenchError> {
-    let scene = paper_scene(38, 2.25, 0.01, 1, 1)?;
+    let mut scene = paper_scene(38, 2.25, 0.01, 1, 1)?;
+    if let (Some(coefficient), Some(c)) = (friction, scene.capsules.as_mut()) {
+        c.friction = Some(protocol::scene::Friction {
+            coefficient,
+            stiffness: None,
+        });
+    }
     let counts: Vec<usize> = if all_threads > 1 {
         vec![1, all_threads]
     } else {
@@ -113,6 +125,7 @@ pub fn bench_membrane(
         capsules: sizes.0,
         triangles: sizes.1,
         nodes: sizes.2,
+        friction,
         rows,
     })
 }
@@ -120,8 +133,13 @@ pub fn bench_membrane(
 /// The benchmark as text.
 pub fn format_membrane_bench(b: &MembraneBench) -> String {
     let mut out = format!(
-        "membrane forces of {} capsules ({} triangles, {} nodes): neo-Hookean strain + volume + bending, then repulsion\n",
-        b.capsules, b.triangles, b.nodes
+        "membrane forces of {} capsules ({} triangles, {} nodes): neo-Hookean strain + volume + bending, then repulsion{}\n",
+        b.capsules,
+        b.triangles,
+        b.nodes,
+        b.friction
+            .map(|mu| format!(" with contact friction μ = {mu}"))
+            .unwrap_or_default()
     );
     out.push_str("  threads  strain+volume+bending  repulsion   total            ns/triangle  pairs  wall contacts\n");
     for r in &b.rows {

@@ -39,6 +39,17 @@ pub fn describe_scene(file: &str, scene: &Scene) -> String {
         )),
         None => out.push_str("  capsules              none (pure fluid: no membrane process)\n"),
     }
+    if let Some((c, f)) = scene
+        .capsules
+        .as_ref()
+        .and_then(|c| c.friction.map(|f| (c, f)))
+    {
+        out.push_str(&format!(
+            "  contact friction      μ = {}, k_t = {:e} (beyond the paper: Coulomb cap on a tangential spring per contact)\n",
+            f.coefficient,
+            f.stiffness_for(c.repulsion_strength, c.repulsion_range)
+        ));
+    }
     let r = &scene.run;
     out.push_str(&format!(
         "  run                   {} steps max{}, status every {}, fields every {}\n",
@@ -130,5 +141,16 @@ mod tests {
         let text = include_str!("../../cases/duct-flow.toml");
         let fluid = parse_scene(text, "duct.toml", "duct", &[]).unwrap();
         assert_eq!(repulsion_note(&fluid), None);
+    }
+
+    #[test]
+    fn contact_friction_is_shown_with_its_stiffness() {
+        assert!(!describe_scene("paper.toml", &paper_scene(&[])).contains("friction"));
+        let rough = paper_scene(&["capsules.friction.coefficient=0.5"]);
+        let text = describe_scene("paper.toml", &rough);
+        assert!(
+            text.contains("contact friction      μ = 0.5, k_t = 1.6e-2 (beyond the paper"),
+            "{text}"
+        );
     }
 }

@@ -329,6 +329,10 @@ enum BenchCmd {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Contact friction μ at the repulsion's contacts (`[capsules.friction]`, beyond the
+        /// paper): its cost is then part of the repulsion column. Default: none (the paper).
+        #[arg(long)]
+        friction: Option<f64>,
     },
 }
 
@@ -599,9 +603,18 @@ fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Bench {
-            which: BenchCmd::Membrane { repeats, json },
+            which:
+                BenchCmd::Membrane {
+                    repeats,
+                    json,
+                    friction,
+                },
         } => {
-            let b = coordinator::bench_membrane::bench_membrane(repeats.max(1), all_threads())?;
+            let b = coordinator::bench_membrane::bench_membrane(
+                repeats.max(1),
+                all_threads(),
+                friction,
+            )?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&b)?);
             } else {

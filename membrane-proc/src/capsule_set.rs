@@ -13,11 +13,13 @@ use protocol::scene::{Derived, MembraneModel, Scene};
 use rayon::prelude::*;
 
 use crate::bending::{BendingWorkspace, add_bending_forces};
+use crate::friction::{Friction, FrictionLaw, FrictionStats};
 use crate::icosphere::{Mesh, MeshError, icosphere};
 use crate::placement::{PlacementError, place_capsules};
 use crate::reference::{Reference, ReferenceError};
 use crate::repulsion::{
     Repulsion, RepulsionError, RepulsionStats, RepulsionWorkspace, Walls, add_repulsion,
+    add_repulsion_recording,
 };
 use crate::strain::{NeoHookean, Skalak, add_strain_forces};
 use crate::volume::add_volume_forces;
@@ -73,6 +75,8 @@ pub struct ForceSummary {
     pub bending: f64,
     /// Repulsion contacts and distances.
     pub repulsion: RepulsionStats,
+    /// Friction at those contacts (all zero without `[capsules.friction]`).
+    pub friction: FrictionStats,
 }
 
 /// Energies of one capsule.
@@ -103,6 +107,8 @@ pub struct CapsuleSet {
     pub kappa_b: f64,
     /// Short-range repulsion.
     pub repulsion: Repulsion,
+    /// Contact friction and its springs (`[capsules.friction]` with μ > 0; beyond the paper).
+    pub friction: Option<Friction>,
     walls: Walls,
     bending: Vec<BendingWorkspace>,
     repulsion_ws: RepulsionWorkspace,
@@ -151,6 +157,13 @@ impl CapsuleSet {
             energies: vec![CapsuleEnergy::default(); centres.len()],
             walls: Walls::from_scene(scene)?,
             repulsion: Repulsion::from_capsules(caps),
+            friction: caps.friction.filter(|f| f.coefficient > 0.0).map(|f| {
+                let law = FrictionLaw {
+                    coefficient: f.coefficient,
+                    stiffness: f.stiffness_for(caps.repulsion_strength, caps.repulsion_range),
+                };
+                Friction::new(law, npc * centres.len())
+            }),
             kappa_b: caps.bending_ratio * kappa_s * caps.radius * caps.radius,
             kappa_v: caps.volume_modulus,
             law,
@@ -217,16 +230,35 @@ impl CapsuleSet {
         s
     }
 
-    /// Adds capsule–capsule and capsule–wall repulsion to `forces` (cell lists).
-    pub fn add_repulsion_forces(&mut self) -> Result<RepulsionStats, CapsuleError> {
-        Ok(add_repulsion(
+    /// Adds capsule–capsule and capsule–wall repulsion to `forces` (cell lists), and the
+    /// friction at its contacts when the set has friction (which updates the springs: call it
+    /// once per step).
+    pub fn add_repulsion_forces(
+        &mut self,
+    ) -> Result<(RepulsionStats, FrictionStats), CapsuleError> {
+        let Some(friction) = &mut self.friction else {
+            let stats = add_repulsion(
+                &self.repulsion,
+                &self.walls,
+                &self.positions,
+                self.nodes_per_capsule,
+                &mut self.repulsion_ws,
+                &mut self.forces,
+            )?;
+            return Ok((stats, FrictionStats::default()));
+        };
+        friction.contacts.clear();
+        let stats = add_repulsion_recording(
             &self.repulsion,
             &self.walls,
             &self.positions,
             self.nodes_per_capsule,
             &mut self.repulsion_ws,
             &mut self.forces,
-        )?)
+            &mut friction.contacts,
+        )?;
+        let slid = friction.apply(&self.walls, &self.positions, &mut self.forces);
+        Ok((stats, slid))
     }
 
     /// Deforms every capsule about its centroid: stretches (sx, sy, sz) along the axes and a
@@ -257,13 +289,16 @@ impl CapsuleSet {
         compact_chunks(&mut self.forces, npc, keep);
         compact_chunks(&mut self.bending, 1, keep);
         compact_chunks(&mut self.energies, 1, keep);
+        if let Some(f) = &mut self.friction {
+            f.retain_capsules(keep, npc);
+        }
         removed
     }
 
     /// All membrane forces at the current positions: internal forces, then repulsion.
     pub fn compute_forces(&mut self) -> Result<ForceSummary, CapsuleError> {
         let mut s = self.compute_internal_forces();
-        s.repulsion = self.add_repulsion_forces()?;
+        (s.repulsion, s.friction) = self.add_repulsion_forces()?;
         Ok(s)
     }
 }

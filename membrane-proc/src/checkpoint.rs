@@ -6,7 +6,10 @@
 //! bit.
 //!
 //! Sections: `counters` (u64: step, N₀, nodes per capsule), `ids` (u32, M), `positions`,
-//! `previous`, `velocities` (f64, 3·M·n each, x y z per node, capsule after capsule).
+//! `previous`, `velocities` (f64, 3·M·n each, x y z per node, capsule after capsule). With
+//! contact friction (`[capsules.friction]`) also `friction_keys` (u64, K: `node << 32 | other`
+//! in increasing order, [`crate::friction`]) and `friction_springs` (f64, 6·K: ξ then the last
+//! separation, per key); a run without friction writes neither.
 
 use std::path::{Path, PathBuf};
 
@@ -31,6 +34,8 @@ pub struct MembraneState {
     pub previous: Vec<Vector3<f64>>,
     /// u(t − 1).
     pub velocities: Vec<Vector3<f64>>,
+    /// The friction springs: keys and 6 values per key (`None` without friction).
+    pub friction: Option<(Vec<u64>, Vec<f64>)>,
 }
 
 fn flat(v: &[Vector3<f64>]) -> Vec<f64> {
@@ -67,6 +72,10 @@ pub fn save_membrane(
         .section_f64("positions", &x)
         .section_f64("previous", &p)
         .section_f64("velocities", &u);
+    if let Some((keys, springs)) = &state.friction {
+        w.section_u64("friction_keys", keys)
+            .section_f64("friction_springs", springs);
+    }
     w.write_keeping_previous(path)
 }
 
@@ -122,6 +131,25 @@ pub fn load_membrane(
             "capsule ids {ids:?} must be increasing and < {initial}"
         )));
     }
+    let has = |name: &str| c.sections().iter().any(|s| s.name == name);
+    let friction = if has("friction_keys") || has("friction_springs") {
+        let keys = c.u64("friction_keys")?.to_vec();
+        let springs = c.f64("friction_springs")?.to_vec();
+        let sorted = keys.windows(2).all(|w| w[0] < w[1]);
+        let in_range = keys.iter().all(|k| ((k >> 32) as usize) < nodes);
+        if springs.len() != 6 * keys.len() || !sorted || !in_range {
+            return Err(incompatible(format!(
+                "friction sections: {} keys (increasing, nodes < {nodes}: {}) need {} spring values, found {}",
+                keys.len(),
+                sorted && in_range,
+                6 * keys.len(),
+                springs.len()
+            )));
+        }
+        Some((keys, springs))
+    } else {
+        None
+    };
     let velocities = arrays.pop().unwrap_or_default();
     let previous = arrays.pop().unwrap_or_default();
     let positions = arrays.pop().unwrap_or_default();
@@ -133,6 +161,7 @@ pub fn load_membrane(
         positions,
         previous,
         velocities,
+        friction,
     };
     Ok((state, path.to_path_buf()))
 }
@@ -155,6 +184,7 @@ mod tests {
             positions: v(0),
             previous: v(1),
             velocities: v(2),
+            friction: None,
         }
     }
 
@@ -178,6 +208,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(other_mesh.contains("3 nodes"), "{other_mesh}");
+        // With friction springs (node 5 against node 2 of the other capsule, node 1 on a wall).
+        let with = MembraneState {
+            friction: Some((
+                vec![(1 << 32) | u64::from(u32::MAX - 60), (5 << 32) | 2],
+                (0..12).map(|i| i as f64 * 0.25 - 1e-310).collect(),
+            )),
+            ..state()
+        };
+        save_membrane(&with, 7, 42, &path).unwrap();
+        assert_eq!(
+            load_membrane(&path, None, 42, 5, 3).unwrap(),
+            (with.clone(), path.clone())
+        );
+        // Springs of a node the checkpoint does not have (6 nodes here) are refused.
+        let bad = MembraneState {
+            friction: Some((vec![6 << 32], vec![0.0; 6])),
+            ..state()
+        };
+        save_membrane(&bad, 7, 42, &path).unwrap();
+        let e = load_membrane(&path, None, 42, 5, 3)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("friction sections"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -5,6 +5,7 @@
 pub mod bending;
 pub mod capsule_set;
 pub mod checkpoint;
+pub mod friction;
 pub mod health;
 pub mod icosphere;
 pub mod observables;

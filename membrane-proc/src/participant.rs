@@ -575,6 +575,7 @@ fn checkpoint_or_restore(
             positions: caps.set.positions.clone(),
             previous: caps.previous.clone(),
             velocities: caps.velocities.clone(),
+            friction: caps.set.friction.as_ref().map(|f| f.springs()),
         };
         let bytes = save_membrane(&state, cmd.header.run_id, hash, path).map_err(fail)?;
         tracing::info!(step = caps.step, bytes, path = %path.display(), "membrane checkpoint written");
@@ -600,6 +601,22 @@ fn checkpoint_or_restore(
         .collect();
     caps.set.retain_capsules(&keep);
     compact_chunks(&mut caps.health, 1, &keep);
+    match (&mut caps.set.friction, &state.friction) {
+        (Some(f), Some((keys, springs))) => f.restore_springs(keys, springs),
+        (None, None) => {}
+        (f, _) => {
+            return Err(ParticipantError::Coordinator(format!(
+                "{} {} friction springs but the scene has {} [capsules.friction]",
+                served.display(),
+                if state.friction.is_some() {
+                    "holds"
+                } else {
+                    "holds no"
+                },
+                if f.is_some() { "a" } else { "no" }
+            )));
+        }
+    }
     caps.set.positions.copy_from_slice(&state.positions);
     caps.previous = state.previous;
     caps.velocities = state.velocities;

@@ -58,6 +58,41 @@ use protocol::scene::{Axis, Capsules, Scene, WallRepulsion, opening_width};
 
 mod solid_nodes;
 
+/// [`Contact::other`] at and above this value: a wall or block (boundary `other − WALL_CONTACT`
+/// in [`Walls::contacts`]'s order), not a node.
+pub const WALL_CONTACT: u32 = u32::MAX - 64;
+
+/// One contact of a repulsion evaluation (recorded by [`add_repulsion_recording`] for the
+/// friction pass, [`crate::friction`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Flat index of the node the normal points to (for a pair, the smaller index).
+    pub node: u32,
+    /// Flat index of the other node, or [`WALL_CONTACT`] + boundary index.
+    pub other: u32,
+    /// n̂: unit normal from the other side towards `node`.
+    pub normal: [f64; 3],
+    /// |F_n|: the repulsion's force at this contact (lattice units).
+    pub normal_force: f64,
+}
+
+/// Where the repulsion puts its contacts: nowhere (the plain evaluation) or a list.
+trait ContactSink {
+    fn record(&mut self, contact: Contact);
+}
+
+impl ContactSink for () {
+    #[inline(always)]
+    fn record(&mut self, _: Contact) {}
+}
+
+impl ContactSink for Vec<Contact> {
+    #[inline]
+    fn record(&mut self, contact: Contact) {
+        self.push(contact);
+    }
+}
+
 /// Default [`Repulsion::min_distance`] as a fraction of the range δ₀.
 pub const DEFAULT_MIN_DISTANCE_FRACTION: f64 = 0.1;
 
@@ -76,7 +111,7 @@ pub enum RepulsionError {
     },
     /// Inconsistent array lengths passed to [`add_repulsion`].
     #[error(
-        "repulsion input: {positions} positions, {forces} forces and {nodes_per_capsule} nodes per capsule do not fit together (forces must match positions, positions must be a whole number of capsules)"
+        "repulsion input: {positions} positions, {forces} forces and {nodes_per_capsule} nodes per capsule do not fit together (forces must match positions, positions must be a whole number of capsules, and fewer than 2³² − 64)"
     )]
     Lengths {
         /// Number of positions.
@@ -280,19 +315,35 @@ impl Walls {
         range: f64,
         mut contact: impl FnMut(f64, Vector3<f64>),
     ) {
-        for plane in &self.planes {
+        self.indexed_contacts(p, range, |_, d, n| contact(d, n));
+    }
+
+    /// [`Walls::contacts`] with the index of each boundary (channel walls first, then the
+    /// blocks; fixed for a scene).
+    pub fn indexed_contacts(
+        &self,
+        p: &Vector3<f64>,
+        range: f64,
+        mut contact: impl FnMut(usize, f64, Vector3<f64>),
+    ) {
+        for (k, plane) in self.planes.iter().enumerate() {
             let d = plane.sign * (p[plane.axis] - plane.position);
             if d < range {
                 let mut n = Vector3::zeros();
                 n[plane.axis] = plane.sign;
-                contact(d, n);
+                contact(k, d, n);
             }
         }
-        for block in &self.blocks {
+        for (k, block) in self.blocks.iter().enumerate() {
             if let Some((d, n)) = self.block_distance(block, p, range) {
-                contact(d, n);
+                contact(self.planes.len() + k, d, n);
             }
         }
+    }
+
+    /// Minimum image of a displacement `v` (each periodic axis wrapped to half the period).
+    pub fn minimum_image(&self, v: Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(self.wrap(0, v.x), self.wrap(1, v.y), self.wrap(2, v.z))
     }
 
     /// The nearest boundary closer than `range` to `p`: its signed distance (negative inside the
@@ -637,6 +688,49 @@ pub fn add_repulsion(
     ws: &mut RepulsionWorkspace,
     forces: &mut [Vector3<f64>],
 ) -> Result<RepulsionStats, RepulsionError> {
+    add_repulsion_into(
+        rep,
+        walls,
+        positions,
+        nodes_per_capsule,
+        ws,
+        forces,
+        &mut (),
+    )
+}
+
+/// [`add_repulsion`], also appending every contact (node pair or node–boundary closer than δ₀,
+/// with its normal and force) to `contacts`, in the order the forces were added. Only the
+/// surface law records wall contacts (`capsules.friction` requires it).
+pub fn add_repulsion_recording(
+    rep: &Repulsion,
+    walls: &Walls,
+    positions: &[Vector3<f64>],
+    nodes_per_capsule: usize,
+    ws: &mut RepulsionWorkspace,
+    forces: &mut [Vector3<f64>],
+    contacts: &mut Vec<Contact>,
+) -> Result<RepulsionStats, RepulsionError> {
+    add_repulsion_into(
+        rep,
+        walls,
+        positions,
+        nodes_per_capsule,
+        ws,
+        forces,
+        contacts,
+    )
+}
+
+fn add_repulsion_into(
+    rep: &Repulsion,
+    walls: &Walls,
+    positions: &[Vector3<f64>],
+    nodes_per_capsule: usize,
+    ws: &mut RepulsionWorkspace,
+    forces: &mut [Vector3<f64>],
+    sink: &mut impl ContactSink,
+) -> Result<RepulsionStats, RepulsionError> {
     check_lengths(positions, nodes_per_capsule, forces)?;
     let mut stats = RepulsionStats::default();
     let capsules = positions.len() / nodes_per_capsule;
@@ -669,9 +763,11 @@ pub fn add_repulsion(
         add_wall_repulsion(
             rep,
             walls,
+            range.start,
             &positions[range.clone()],
             &mut forces[range],
             &mut stats,
+            sink,
         );
     }
 
@@ -684,6 +780,7 @@ pub fn add_repulsion(
             ws,
             forces,
             &mut stats,
+            sink,
         );
     }
     Ok(stats)
@@ -703,7 +800,7 @@ pub fn add_repulsion_brute_force(
         non_finite: positions.iter().filter(|p| !finite(p)).count(),
         ..RepulsionStats::default()
     };
-    add_wall_repulsion(rep, walls, positions, forces, &mut stats);
+    add_wall_repulsion(rep, walls, 0, positions, forces, &mut stats, &mut ());
     for i in 0..positions.len() {
         if !finite(&positions[i]) {
             continue;
@@ -714,7 +811,7 @@ pub fn add_repulsion_brute_force(
             }
             let r = positions[i] - positions[j];
             let r = [walls.wrap(0, r.x), walls.wrap(1, r.y), walls.wrap(2, r.z)];
-            pair(rep, i, j, r, forces, &mut stats);
+            pair(rep, i, j, r, forces, &mut stats, &mut ());
         }
     }
     Ok(stats)
@@ -728,7 +825,7 @@ fn check_lengths(
     if forces.len() != positions.len()
         || nodes_per_capsule == 0
         || positions.len() % nodes_per_capsule != 0
-        || u32::try_from(positions.len()).is_err()
+        || positions.len() >= WALL_CONTACT as usize
     {
         return Err(RepulsionError::Lengths {
             positions: positions.len(),
@@ -741,15 +838,21 @@ fn check_lengths(
 
 /// Node–boundary part for the given nodes (non-finite nodes are skipped), with d measured as
 /// `rep.wall` says.
+///
+/// `first`: flat index of `positions[0]` (for the recorded contacts).
 fn add_wall_repulsion(
     rep: &Repulsion,
     walls: &Walls,
+    first: usize,
     positions: &[Vector3<f64>],
     forces: &mut [Vector3<f64>],
     stats: &mut RepulsionStats,
+    sink: &mut impl ContactSink,
 ) {
     match rep.wall {
-        WallRepulsion::Surface => add_surface_repulsion(rep, walls, positions, forces, stats),
+        WallRepulsion::Surface => {
+            add_surface_repulsion(rep, walls, first, positions, forces, stats, sink)
+        }
         WallRepulsion::SolidNodes => {
             solid_nodes::add_solid_node_repulsion(rep, walls, positions, forces, stats)
         }
@@ -760,21 +863,30 @@ fn add_wall_repulsion(
 fn add_surface_repulsion(
     rep: &Repulsion,
     walls: &Walls,
+    first: usize,
     positions: &[Vector3<f64>],
     forces: &mut [Vector3<f64>],
     stats: &mut RepulsionStats,
+    sink: &mut impl ContactSink,
 ) {
-    for (p, f) in positions.iter().zip(forces.iter_mut()) {
+    for (k, (p, f)) in positions.iter().zip(forces.iter_mut()).enumerate() {
         if !finite(p) {
             continue;
         }
-        walls.contacts(p, rep.range, |d, n| {
+        walls.indexed_contacts(p, rep.range, |boundary, d, n| {
             stats.wall_contacts += 1;
             stats.min_wall_distance = stats.min_wall_distance.min(d);
             if d < rep.min_distance {
                 stats.clamped += 1;
             }
-            *f += n * rep.magnitude(d);
+            let magnitude = rep.magnitude(d);
+            *f += n * magnitude;
+            sink.record(Contact {
+                node: (first + k) as u32,
+                other: WALL_CONTACT + boundary as u32,
+                normal: [n.x, n.y, n.z],
+                normal_force: magnitude,
+            });
         });
     }
 }
@@ -788,6 +900,7 @@ fn pair(
     r: [f64; 3],
     forces: &mut [Vector3<f64>],
     stats: &mut RepulsionStats,
+    sink: &mut impl ContactSink,
 ) {
     let d2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     if d2 >= rep.range * rep.range {
@@ -803,13 +916,26 @@ fn pair(
         // Coincident nodes: no direction to push along.
         return;
     }
-    let s = rep.magnitude(d) / d;
+    let magnitude = rep.magnitude(d);
+    let s = magnitude / d;
     let f = Vector3::new(r[0] * s, r[1] * s, r[2] * s);
     forces[i] += f;
     forces[j] -= f;
+    // n̂ from j to i is r/d; recorded from the smaller index's side.
+    let (node, other, sign) = if i < j { (i, j, 1.0) } else { (j, i, -1.0) };
+    let u = sign / d;
+    sink.record(Contact {
+        node: node as u32,
+        other: other as u32,
+        normal: [r[0] * u, r[1] * u, r[2] * u],
+        normal_force: magnitude,
+    });
 }
 
 /// Node–node part: capsule boxes → candidate nodes → cell list.
+// The eight are the inputs, the workspace and the three outputs of one evaluation; a struct
+// for them would only be unpacked again here.
+#[allow(clippy::too_many_arguments)]
 fn add_pair_repulsion(
     rep: &Repulsion,
     walls: &Walls,
@@ -818,6 +944,7 @@ fn add_pair_repulsion(
     ws: &mut RepulsionWorkspace,
     forces: &mut [Vector3<f64>],
     stats: &mut RepulsionStats,
+    sink: &mut impl ContactSink,
 ) {
     let capsules = ws.box_lo.len();
     let range = rep.range.max(f64::MIN_POSITIVE);
@@ -1115,7 +1242,10 @@ fn add_pair_repulsion(
             let pi = ws.sorted_pos[i];
             let ci = ws.sorted_capsule[i];
             let ni = ws.sorted_node[i] as usize;
-            let visit = |j: usize, forces: &mut [Vector3<f64>], stats: &mut RepulsionStats| {
+            let visit = |j: usize,
+                         forces: &mut [Vector3<f64>],
+                         stats: &mut RepulsionStats,
+                         sink: &mut _| {
                 if ws.sorted_capsule[j] == ci {
                     return;
                 }
@@ -1125,16 +1255,16 @@ fn add_pair_repulsion(
                     walls.wrap(1, pi[1] - pj[1]),
                     walls.wrap(2, pi[2] - pj[2]),
                 ];
-                pair(rep, ni, ws.sorted_node[j] as usize, r, forces, stats);
+                pair(rep, ni, ws.sorted_node[j] as usize, r, forces, stats, sink);
             };
             if own == MIXED {
                 for j in (i + 1)..end {
-                    visit(j, forces, stats);
+                    visit(j, forces, stats, sink);
                 }
             }
             for &other in &neighbours[..count] {
                 for j in start_of(other)..ws.cell_start[other] as usize {
-                    visit(j, forces, stats);
+                    visit(j, forces, stats, sink);
                 }
             }
         }

@@ -1,6 +1,6 @@
 //! Force evaluations allocate nothing: a counting global allocator watches 20 evaluations of all
-//! membrane forces of the paper's 38 capsules on 2 threads (alone in this test binary, so that
-//! no other test's allocations are counted).
+//! membrane forces of the paper's 38 capsules on 2 threads, without and with contact friction
+//! (alone in this test binary, so that no other test's allocations are counted).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -43,4 +43,37 @@ fn force_evaluations_allocate_nothing() {
         ALLOCATIONS.load(Ordering::Relaxed) - before
     });
     assert_eq!(counted, 0, "{counted} allocations in 20 force evaluations");
+
+    // With contact friction, capsules sliding past each other (springs loaded, opened and
+    // forgotten): still nothing once the springs' table has its room.
+    let mut scene = paper_scene(38);
+    if let Some(c) = scene.capsules.as_mut() {
+        c.friction = Some(protocol::scene::Friction {
+            coefficient: 0.5,
+            stiffness: None,
+        });
+    }
+    let mut set = CapsuleSet::from_scene(&scene, 2).unwrap();
+    deform(&mut set);
+    let npc = set.nodes_per_capsule;
+    let counted = set.in_pool(|s| {
+        s.compute_forces().unwrap();
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let mut slid = 0;
+        for _ in 0..20 {
+            let summary = s.compute_forces().unwrap();
+            slid += summary.friction.contacts;
+            for (k, capsule) in s.positions.chunks_mut(npc).enumerate() {
+                for p in capsule {
+                    p.z += 0.01 * (k % 3) as f64;
+                }
+            }
+        }
+        assert!(slid > 0, "friction contacts were evaluated");
+        ALLOCATIONS.load(Ordering::Relaxed) - before
+    });
+    assert_eq!(
+        counted, 0,
+        "{counted} allocations in 20 force evaluations with friction"
+    );
 }

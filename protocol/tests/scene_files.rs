@@ -259,8 +259,9 @@ fn every_case_file_has_its_row_in_the_cases_readme_and_every_row_its_file() {
 }
 
 /// Every `paper-d*` file is the paper's scene ([`paper_scene`], SPEC.md §1) with only the knobs
-/// of the state diagram changed — D/d, Ca, the arrangement seed and ε̄ — as its name states
-/// (`paper-d<D/d>-ca<Ca>-seed<seed>[-eps<ε̄>]`), and its own run section and placement gap.
+/// of the state diagram changed — D/d, Ca, the arrangement seed and ε̄, and contact friction μ
+/// (beyond the paper) — as its name states (`paper-d<D/d>-ca<Ca>-seed<seed>[-eps<ε̄>][-mu<μ>]`),
+/// and its own run section and placement gap.
 #[test]
 fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
     let paper: Vec<_> = case_files()
@@ -291,7 +292,16 @@ fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
             .capsules
             .as_mut()
             .expect("the paper's scene has capsules");
-        want.repulsion_strength = match name.split_once("-eps") {
+        // A `-mu<μ>` suffix: contact friction (beyond the paper) with the default stiffness.
+        let (knobs, mu) = match name.split_once("-mu") {
+            Some((knobs, mu)) => (knobs, Some(mu.parse::<f64>().unwrap_or(f64::NAN))),
+            None => (name.as_str(), None),
+        };
+        want.friction = mu.map(|coefficient| protocol::scene::Friction {
+            coefficient,
+            stiffness: None,
+        });
+        want.repulsion_strength = match knobs.split_once("-eps") {
             Some((_, eps)) => eps.parse().unwrap_or(f64::NAN),
             None => caps.repulsion_strength,
         };

@@ -26,6 +26,18 @@ fn scene(steps: u64, checkpoint: u64) -> Scene {
     .unwrap_or_else(|e| panic!("test scene invalid: {e}"))
 }
 
+/// The same channel with contact friction (μ = 0.5) and the two capsules side by side, 0.5
+/// apart and 0.5 above the floor, so that the flow slides them along the floor and each other:
+/// friction springs are open from the first steps on.
+fn rough_scene(steps: u64, checkpoint: u64) -> Scene {
+    let text = scene_text(steps, checkpoint).replace(
+        "centres = [[7.5, 5.5, 6.0], [7.5, 5.5, 13.5]]",
+        "centres = [[4.5, 3.0, 6.0], [11.0, 3.0, 6.3]]\nmin_gap = 0.0\n[capsules.friction]\ncoefficient = 0.5",
+    );
+    parse_scene(&text, "resume (test)", "resume", &[])
+        .unwrap_or_else(|e| panic!("test scene invalid: {e}"))
+}
+
 fn opts(dir: &std::path::Path) -> RunOptions {
     // SAFETY: set before any thread of this test reads them; all tests set the same values.
     unsafe {
@@ -142,6 +154,47 @@ fn a_resumed_run_is_bit_identical_to_an_uninterrupted_one() {
     assert!(e.contains("step 400") || e.contains("step 200"), "{e}");
     std::fs::remove_file(db.path()).unwrap(); // the link; the TempDir's own removal then finds nothing
     std::fs::remove_dir_all(&moved).unwrap();
+}
+
+#[test]
+fn a_resumed_run_with_contact_friction_is_bit_identical_to_an_uninterrupted_one() {
+    let (da, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let a = run_scene(&rough_scene(400, 0), &opts(da.path())).unwrap();
+    let b1 = run_scene(&rough_scene(200, 200), &opts(db.path())).unwrap();
+    assert_eq!((b1.steps, b1.checkpoint_step), (200, Some(200)));
+    // The membrane checkpoint carries the open springs (contacts with the floor and between
+    // the capsules), loaded: some hold a tangential displacement.
+    let ckpt = protocol::checkpoint::Checkpoint::read(&db.path().join("checkpoint/membrane.ckpt"))
+        .unwrap();
+    let keys = ckpt.u64("friction_keys").unwrap();
+    let springs = ckpt.f64("friction_springs").unwrap();
+    assert_eq!(springs.len(), 6 * keys.len());
+    assert!(
+        keys.iter().any(|k| (*k as u32) < u32::MAX - 64),
+        "a pair spring between the capsules"
+    );
+    assert!(
+        springs.chunks(6).any(|s| s[0] != 0.0 || s[2] != 0.0),
+        "a loaded spring"
+    );
+    let b = resume_run(&opts(db.path()), Some(400)).unwrap();
+    assert_eq!(b.steps, 400);
+    assert_same_results(&a, &b);
+    // Without friction the same start is another run: the springs do act.
+    let dc = tempfile::tempdir().unwrap();
+    let mut smooth = rough_scene(400, 0);
+    if let Some(c) = smooth.capsules.as_mut() {
+        c.friction = None;
+    }
+    let c = run_scene(&smooth, &opts(dc.path())).unwrap();
+    let (fa, fc) = (
+        coordinator::output::open_for_reading(&a.results).unwrap(),
+        coordinator::output::open_for_reading(&c.results).unwrap(),
+    );
+    assert_ne!(
+        bits_f64(&fa, "capsules/series/centroid"),
+        bits_f64(&fc, "capsules/series/centroid")
+    );
 }
 
 #[test]

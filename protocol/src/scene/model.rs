@@ -207,6 +207,10 @@ pub struct Capsules {
     /// (`"solid-nodes"`, the paper's wording).
     #[serde(default, skip_serializing_if = "WallRepulsion::is_surface")]
     pub wall_repulsion: WallRepulsion,
+    /// Contact friction at the repulsion's contacts (`[capsules.friction]`): **beyond the paper**
+    /// (its contact is the normal repulsion only), off when absent. See [`Friction`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<Friction>,
     /// Where and how the capsules are placed at the start.
     pub placement: Placement,
     /// What happens to a capsule at the downstream end of the periodic channel.
@@ -245,6 +249,31 @@ impl WallRepulsion {
     /// so that scenes written before the field existed read and hash the same).
     pub fn is_surface(&self) -> bool {
         matches!(self, WallRepulsion::Surface)
+    }
+}
+
+/// Coulomb friction with a tangential spring at every repulsion contact (node–node between
+/// capsules, node–surface at the walls and blocks): **beyond the paper**, which describes a normal
+/// repulsion only. Each contact keeps the tangential displacement ξ its two sides have slid
+/// since it formed; the friction force is F_t = −k_t ξ, capped at μ |F_n| with F_n the
+/// contact's repulsion (Cundall–Strack). Below the cap a contact sticks (ξ stays ≈ F/k_t);
+/// at the cap it slides. Lattice units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// μ: friction coefficient, |F_t| ≤ μ |F_n| (dimensionless, ≥ 0; 0 switches friction off).
+    pub coefficient: f64,
+    /// k_t: tangential stiffness per contact (force per length). Default: the normal stiffness
+    /// of the repulsion at half its range, |dF_n/dd| at d = δ₀/2 = 16 ε̄/δ₀³.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<f64>,
+}
+
+impl Friction {
+    /// k_t: the given stiffness, or 16 ε̄/δ₀³ for repulsion strength ε̄ and range δ₀.
+    pub fn stiffness_for(&self, strength: f64, range: f64) -> f64 {
+        self.stiffness
+            .unwrap_or(16.0 * strength / (range * range * range))
     }
 }
 

@@ -2,7 +2,7 @@
 //! supports. Each problem names the field, its value and what is allowed.
 
 use super::load::FieldProblem;
-use super::model::{Axis, Capsules, MembraneModel, Scene};
+use super::model::{Axis, Capsules, MembraneModel, Scene, WallRepulsion};
 
 fn problem(field: &str, value: impl std::fmt::Display, allowed: &str) -> FieldProblem {
     FieldProblem {
@@ -257,6 +257,19 @@ fn validate_capsules(scene: &Scene, c: &Capsules) -> Result<(), FieldProblem> {
     non_negative("capsules.volume_modulus", c.volume_modulus)?;
     non_negative("capsules.repulsion_strength", c.repulsion_strength)?;
     positive("capsules.repulsion_range", c.repulsion_range)?;
+    if let Some(f) = &c.friction {
+        non_negative("capsules.friction.coefficient", f.coefficient)?;
+        if let Some(k) = f.stiffness {
+            positive("capsules.friction.stiffness", k)?;
+        }
+        if c.wall_repulsion != WallRepulsion::Surface {
+            return Err(problem(
+                "capsules.friction",
+                "with wall_repulsion = \"solid-nodes\"",
+                "friction acts at the surface law's contacts only: drop capsules.wall_repulsion (the default \"surface\") or drop [capsules.friction]",
+            ));
+        }
+    }
     let p = &c.placement;
     non_negative("capsules.placement.min_gap", p.min_gap)?;
     match (&p.region_z, &p.centres) {

@@ -1,0 +1,66 @@
+#!/usr/bin/env python3
+"""Where the capsules of a few-capsule run stand against the opening, record by record: each
+capsule's centroid x and z, and how far the capsules' mean x is off the opening's centre line —
+the tilt of a pair arched across the mouth (reports/paper-runs/README.md, "Does a two-capsule
+arch hold in this model?", and docs/CLOGGING.md, "Friction").
+
+  scripts/pair_offset.py RESULTS.h5 [--steps 6000,20000,50000]   # default: ten records spread evenly
+
+Geometry from the scene stored in the file (as scripts/mouth_episodes.py reads it); lengths in
+lattice units, z relative to the block faces (z − z_face: negative in front of the opening).
+A capsule that has left is shown as `gone`.
+"""
+
+import argparse
+import sys
+
+from capsule_results import open_capsule_results
+from mouth_episodes import geometry
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("results", help="a clogsim results.h5")
+    parser.add_argument("--steps", help="comma-separated steps (the nearest record of each)")
+    args = parser.parse_args()
+    f = open_capsule_results(args.results)
+    if f is None:
+        return 2
+    with f:
+        try:
+            x_lo, x_hi, z_face, _ = geometry(f, args.results)
+        except ValueError as e:
+            print(f"{args.results}: cannot read the opening from the scene: {e}", file=sys.stderr)
+            return 2
+        steps = f["capsules/series/step"][:]
+        centroid = f["capsules/series/centroid"][:]
+        escape = f["clogging/escape_step"][:]
+    mid = 0.5 * (x_lo + x_hi)
+    n = len(steps)
+    if args.steps:
+        try:
+            wanted = [int(s) for s in args.steps.split(",")]
+        except ValueError:
+            print(f"--steps {args.steps}: give whole steps separated by commas", file=sys.stderr)
+            return 2
+        rows = [min(range(n), key=lambda i: abs(int(steps[i]) - s)) for s in wanted]
+    else:
+        rows = sorted({round(k * (n - 1) / 9) for k in range(10)})
+    print(f"{args.results}: opening x ∈ [{x_lo}, {x_hi}] (centre {mid}), block faces at z = {z_face}")
+    for i in rows:
+        cells, xs = [], []
+        for k in range(centroid.shape[1]):
+            gone = 0 <= escape[k] <= steps[i]
+            x, _, z = centroid[i, k]
+            if gone or x != x:
+                cells.append(f"#{k} gone")
+            else:
+                cells.append(f"#{k} x = {x:.3f} z − z_face = {z - z_face:+.3f}")
+                xs.append(x)
+        offset = f"{sum(xs) / len(xs) - mid:+.3f}" if xs else "—"
+        print(f"  step {int(steps[i]):>8}: mean x − centre = {offset};  " + ";  ".join(cells))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
