@@ -72,6 +72,7 @@ pub fn bench_membrane(
         c.friction = Some(protocol::scene::Friction {
             coefficient,
             stiffness: None,
+            contacts: Default::default(),
         });
     }
     let counts: Vec<usize> = if all_threads > 1 {

@@ -45,9 +45,14 @@ pub fn describe_scene(file: &str, scene: &Scene) -> String {
         .and_then(|c| c.friction.map(|f| (c, f)))
     {
         out.push_str(&format!(
-            "  contact friction      μ = {}, k_t = {:e} (beyond the paper: Coulomb cap on a tangential spring per contact)\n",
+            "  contact friction      μ = {}, k_t = {:e}{} (beyond the paper: Coulomb cap on a tangential spring per contact)\n",
             f.coefficient,
-            f.stiffness_for(c.repulsion_strength, c.repulsion_range)
+            f.stiffness_for(c.repulsion_strength, c.repulsion_range),
+            match f.contacts {
+                protocol::scene::FrictionContacts::All => "",
+                protocol::scene::FrictionContacts::Walls => ", at the walls and blocks only",
+                protocol::scene::FrictionContacts::Capsules => ", between capsules only",
+            }
         ));
     }
     let r = &scene.run;
@@ -151,6 +156,14 @@ mod tests {
         assert!(
             text.contains("contact friction      μ = 0.5, k_t = 1.6e-2 (beyond the paper"),
             "{text}"
+        );
+        let walls = paper_scene(&[
+            "capsules.friction.coefficient=0.5",
+            "capsules.friction.contacts=\"walls\"",
+        ]);
+        assert!(
+            describe_scene("paper.toml", &walls)
+                .contains("k_t = 1.6e-2, at the walls and blocks only")
         );
     }
 }

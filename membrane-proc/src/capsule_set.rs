@@ -161,6 +161,7 @@ impl CapsuleSet {
                 let law = FrictionLaw {
                     coefficient: f.coefficient,
                     stiffness: f.stiffness_for(caps.repulsion_strength, caps.repulsion_range),
+                    contacts: f.contacts,
                 };
                 Friction::new(law, npc * centres.len())
             }),

@@ -28,6 +28,8 @@ use std::collections::HashMap;
 
 use nalgebra::Vector3;
 
+use protocol::scene::FrictionContacts;
+
 use crate::repulsion::{Contact, WALL_CONTACT, Walls};
 
 /// μ and k_t of [`protocol::scene::Friction`], resolved against the repulsion.
@@ -37,6 +39,8 @@ pub struct FrictionLaw {
     pub coefficient: f64,
     /// k_t: tangential stiffness (force per length, lattice units).
     pub stiffness: f64,
+    /// Which contacts have friction (the others keep the repulsion only).
+    pub contacts: FrictionContacts,
 }
 
 /// One contact's spring: ξ and the separation at the last evaluation.
@@ -110,11 +114,16 @@ impl Friction {
         let FrictionLaw {
             coefficient: mu,
             stiffness: k,
+            contacts: kinds,
         } = self.law;
         let mut stats = FrictionStats::default();
         for c in &self.contacts {
             let i = c.node as usize;
             let wall = c.other >= WALL_CONTACT;
+            match (kinds, wall) {
+                (FrictionContacts::Walls, false) | (FrictionContacts::Capsules, true) => continue,
+                _ => stats.contacts += 1,
+            }
             let r = if wall {
                 positions[i]
             } else {
@@ -144,7 +153,6 @@ impl Friction {
             spring.last = r;
             spring.seen = epoch;
         }
-        stats.contacts = self.contacts.len();
         self.springs.retain(|_, s| s.seen == epoch);
         self.epoch += 1;
         stats
@@ -227,6 +235,7 @@ mod tests {
         FrictionLaw {
             coefficient: 0.5,
             stiffness: 0.1,
+            contacts: FrictionContacts::All,
         }
     }
 

@@ -175,6 +175,53 @@ fn pressing_straight_onto_a_wall_gives_no_friction() {
 }
 
 #[test]
+fn friction_can_be_kept_to_the_walls_or_to_the_capsules() {
+    let slide = |centres: &str, count: usize, kind: &str| {
+        let with = scene(
+            centres,
+            count,
+            &format!("{FRICTION}\ncontacts = \"{kind}\""),
+        )
+        .unwrap();
+        let without = scene(centres, count, "").unwrap();
+        let (mut a, mut b) = (
+            CapsuleSet::from_scene(&with, 1).unwrap(),
+            CapsuleSet::from_scene(&without, 1).unwrap(),
+        );
+        let npc = a.nodes_per_capsule;
+        let mut evaluated = 0;
+        for _ in 0..3 {
+            evaluated += a.compute_forces().unwrap().friction.contacts;
+            b.compute_forces().unwrap();
+            for set in [&mut a, &mut b] {
+                for p in &mut set.positions[..npc] {
+                    p.z += 0.01;
+                }
+            }
+        }
+        (a.forces == b.forces, evaluated)
+    };
+    let floor = "[[20.0, 4.0, 20.0]]";
+    let pair = "[[15.0, 10.0, 20.0], [23.6, 10.0, 20.0]]";
+    assert_eq!(
+        slide(floor, 1, "capsules"),
+        (true, 0),
+        "no capsule pair: nothing"
+    );
+    assert_eq!(
+        slide(pair, 2, "walls"),
+        (true, 0),
+        "no wall contact: nothing"
+    );
+    let (same, n) = slide(floor, 1, "walls");
+    assert!(!same && n > 0);
+    let (same, n) = slide(pair, 2, "capsules");
+    assert!(!same && n > 0);
+    let e = scene(floor, 1, &format!("{FRICTION}\ncontacts = \"blocks\"")).unwrap_err();
+    assert!(e.contains("contacts") && e.contains("walls"), "{e}");
+}
+
+#[test]
 fn springs_follow_the_capsules_that_stay_when_one_leaves() {
     // Capsules 0 and 2 on the floor, 1 in the open; capsule 0 leaves after one slide: the
     // springs of capsule 2 (renumbered) keep their load, bit for bit against a set that never

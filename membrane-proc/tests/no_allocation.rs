@@ -51,6 +51,7 @@ fn force_evaluations_allocate_nothing() {
         c.friction = Some(protocol::scene::Friction {
             coefficient: 0.5,
             stiffness: None,
+            contacts: Default::default(),
         });
     }
     let mut set = CapsuleSet::from_scene(&scene, 2).unwrap();

@@ -300,6 +300,7 @@ fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
         want.friction = mu.map(|coefficient| protocol::scene::Friction {
             coefficient,
             stiffness: None,
+            contacts: Default::default(),
         });
         want.repulsion_strength = match knobs.split_once("-eps") {
             Some((_, eps)) => eps.parse().unwrap_or(f64::NAN),

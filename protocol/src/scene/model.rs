@@ -267,6 +267,30 @@ pub struct Friction {
     /// of the repulsion at half its range, |dF_n/dd| at d = δ₀/2 = 16 ε̄/δ₀³.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<f64>,
+    /// Which contacts have friction: all (default), only those with the walls and blocks, or
+    /// only those between capsules (to tell which holds an arch).
+    #[serde(default, skip_serializing_if = "FrictionContacts::is_all")]
+    pub contacts: FrictionContacts,
+}
+
+/// The contacts of [`Friction`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrictionContacts {
+    /// Node–node between capsules and node–surface at the walls and blocks.
+    #[default]
+    All,
+    /// Node–surface at the walls and blocks only.
+    Walls,
+    /// Node–node between capsules only.
+    Capsules,
+}
+
+impl FrictionContacts {
+    /// Whether this is the default [`FrictionContacts::All`] (left out of serialized scenes).
+    pub fn is_all(&self) -> bool {
+        matches!(self, FrictionContacts::All)
+    }
 }
 
 impl Friction {
