@@ -180,6 +180,17 @@ fn a_resumed_run_with_contact_friction_is_bit_identical_to_an_uninterrupted_one(
     let b = resume_run(&opts(db.path()), Some(400)).unwrap();
     assert_eq!(b.steps, 400);
     assert_same_results(&a, &b);
+    // summary.json says the run had friction, with the stiffness it used (16 ε̄/δ₀³).
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(db.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["friction"]["coefficient"], 0.5);
+    assert_eq!(summary["friction"]["contacts"], "all");
+    let k_t = summary["friction"]["stiffness"].as_f64().unwrap();
+    assert!(
+        (k_t - 16.0 * protocol::scene::DEFAULT_REPULSION_STRENGTH).abs() < 1e-15,
+        "{k_t}"
+    );
     // Without friction the same start is another run: the springs do act.
     let dc = tempfile::tempdir().unwrap();
     let mut smooth = rough_scene(400, 0);
@@ -187,6 +198,8 @@ fn a_resumed_run_with_contact_friction_is_bit_identical_to_an_uninterrupted_one(
         c.friction = None;
     }
     let c = run_scene(&smooth, &opts(dc.path())).unwrap();
+    let plain = std::fs::read_to_string(dc.path().join("summary.json")).unwrap();
+    assert!(!plain.contains("friction"), "{plain}");
     let (fa, fc) = (
         coordinator::output::open_for_reading(&a.results).unwrap(),
         coordinator::output::open_for_reading(&c.results).unwrap(),

@@ -75,6 +75,10 @@ struct Summary<'a> {
     width_ratio: Option<f64>,
     capillary_number: Option<f64>,
     shear_modulus: Option<f64>,
+    /// Contact friction of the capsules (`[capsules.friction]`, beyond the paper); absent
+    /// without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    friction: Option<FrictionSummary>,
     steps: Option<u64>,
     wall_seconds: Option<f64>,
     ms_per_step: Option<f64>,
@@ -82,6 +86,14 @@ struct Summary<'a> {
     split_ms_per_step: Option<[f64; 4]>,
     results: String,
     versions: Versions<'a>,
+}
+
+/// μ, the k_t in use (given or default) and which contacts, of a scene's contact friction.
+#[derive(Serialize)]
+struct FrictionSummary {
+    coefficient: f64,
+    stiffness: f64,
+    contacts: protocol::scene::FrictionContacts,
 }
 
 /// Writes `dir/summary.json` for the outcome of a run of `scene`; returns its path.
@@ -149,6 +161,13 @@ pub fn write_summary(
         width_ratio,
         capillary_number: derived.capillary_number,
         shear_modulus: derived.shear_modulus,
+        friction: scene.capsules.as_ref().and_then(|c| {
+            c.friction.map(|f| FrictionSummary {
+                coefficient: f.coefficient,
+                stiffness: f.stiffness_for(c.repulsion_strength, c.repulsion_range),
+                contacts: f.contacts,
+            })
+        }),
         steps: ok.map(|s| s.steps),
         wall_seconds: ok.map(|s| s.wall_seconds),
         ms_per_step: ok.map(|s| 1e3 * s.wall_seconds / s.steps.max(1) as f64),
