@@ -8,7 +8,7 @@ arch hold in this model?", and docs/CLOGGING.md, "Friction").
 
 Geometry from the scene stored in the file (as scripts/mouth_episodes.py reads it); lengths in
 lattice units, z relative to the block faces (z − z_face: negative in front of the opening).
-A capsule that has left is shown as `gone`.
+A capsule past the constriction exit (an escapee, /clogging/escape_step) is shown as `gone`.
 """
 
 import argparse

@@ -348,6 +348,13 @@ class Scene:
             self.shear_modulus = self.rho * nu * self.radius * self.shear_rate / ca
         else:
             raise Failure("scene: capsules: neither shear_modulus nor capillary_number")
+        friction = caps.get("friction")
+        if friction is not None and float(friction.get("coefficient", 0.0)) > 0.0:
+            raise Failure(
+                "scene: capsules.friction: contact friction is not implemented by this "
+                "participant (its capsules have no repulsion contacts); drop [capsules.friction] "
+                "or use membrane-proc"
+            )
         placement = caps.get("placement", {})
         if "centres" not in placement:
             unsupported = [k for k in ("region_z", "seed") if k in placement] or ["(none)"]

@@ -258,8 +258,8 @@ impl CapsuleSet {
             &mut self.forces,
             &mut friction.contacts,
         )?;
-        let slid = friction.apply(&self.walls, &self.positions, &mut self.forces);
-        Ok((stats, slid))
+        let friction_stats = friction.apply(&self.walls, &self.positions, &mut self.forces);
+        Ok((stats, friction_stats))
     }
 
     /// Deforms every capsule about its centroid: stretches (sx, sy, sz) along the axes and a

@@ -19,9 +19,23 @@ fn python_with_packages() -> Option<PathBuf> {
     python_with("iceoryx2, numpy", "the Python membrane participant")
 }
 
+/// Runs `clogsim ARGS` with the Python participant as the membrane and checks that it
+/// succeeded (see [`clogsim_output`]).
+fn clogsim(python: &Path, args: &[&str]) -> Output {
+    let out = clogsim_output(python, args);
+    assert!(
+        out.status.success(),
+        "clogsim {args:?} failed ({}):\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Runs `clogsim ARGS` with the Python participant as the membrane; the script's
 /// `#!/usr/bin/env python3` finds `python` because its folder comes first on PATH.
-fn clogsim(python: &Path, args: &[&str]) -> Output {
+fn clogsim_output(python: &Path, args: &[&str]) -> Output {
     let ws = workspace();
     let bin = python.parent().expect("python3 has a folder");
     let mut path = vec![bin.to_path_buf()];
@@ -50,17 +64,9 @@ fn clogsim(python: &Path, args: &[&str]) -> Output {
     } else {
         command.env_remove("CLOGSIM_MEMBRANE_PROC");
     }
-    let out = command
+    command
         .output()
-        .unwrap_or_else(|e| panic!("cannot run clogsim: {e}"));
-    assert!(
-        out.status.success(),
-        "clogsim {args:?} failed ({}):\n{}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
+        .unwrap_or_else(|e| panic!("cannot run clogsim: {e}"))
 }
 
 fn attr(file: &File, name: &str) -> String {
@@ -149,6 +155,38 @@ fn the_python_participant_carries_a_capsule_downstream() {
     assert!(
         drift.iter().all(|d| d.is_finite()) && worst < 1e-3,
         "|ΔV|/V₀ up to {worst}"
+    );
+}
+
+#[test]
+fn the_python_participant_refuses_contact_friction_it_does_not_have() {
+    let Some(python) = python_with_packages() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = clogsim_output(
+        &python,
+        &[
+            "run",
+            SCENE,
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--quiet",
+            "--threads",
+            "1",
+            "--set",
+            "capsules.friction.coefficient=0.5",
+        ],
+    );
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!out.status.success(), "{text}");
+    assert!(
+        text.contains("capsules.friction: contact friction is not implemented"),
+        "{text}"
     );
 }
 
