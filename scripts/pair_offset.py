@@ -4,7 +4,7 @@ capsule's centroid x and z, and how far the capsules' mean x is off the opening'
 the tilt of a pair arched across the mouth (reports/paper-runs/README.md, "Does a two-capsule
 arch hold in this model?", and docs/CLOGGING.md, "Friction").
 
-  scripts/pair_offset.py RESULTS.h5 [--steps 6000,20000,50000]   # default: ten records spread evenly
+  scripts/pair_offset.py RESULTS.h5 [--steps 6000,20000,50000] [--json]   # default: ten records spread evenly
 
 Geometry from the scene stored in the file (as scripts/mouth_episodes.py reads it); lengths in
 lattice units, z relative to the block faces (z − z_face: negative in front of the opening).
@@ -12,6 +12,7 @@ A capsule past the constriction exit (an escapee, /clogging/escape_step) is show
 """
 
 import argparse
+import json
 import sys
 
 from capsule_results import open_capsule_results
@@ -22,6 +23,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("results", help="a clogsim results.h5")
     parser.add_argument("--steps", help="comma-separated steps (the nearest record of each)")
+    parser.add_argument("--json", action="store_true", help="print the rows as one JSON object")
     args = parser.parse_args()
     f = open_capsule_results(args.results)
     if f is None:
@@ -46,19 +48,28 @@ def main() -> int:
         rows = [min(range(n), key=lambda i: abs(int(steps[i]) - s)) for s in wanted]
     else:
         rows = sorted({round(k * (n - 1) / 9) for k in range(10)})
-    print(f"{args.results}: opening x ∈ [{x_lo}, {x_hi}] (centre {mid}), block faces at z = {z_face}")
+    table = []
     for i in rows:
-        cells, xs = [], []
+        capsules, xs = [], []
         for k in range(centroid.shape[1]):
             gone = 0 <= escape[k] <= steps[i]
             x, _, z = centroid[i, k]
             if gone or x != x:
-                cells.append(f"#{k} gone")
+                capsules.append(None)
             else:
-                cells.append(f"#{k} x = {x:.3f} z − z_face = {z - z_face:+.3f}")
-                xs.append(x)
-        offset = f"{sum(xs) / len(xs) - mid:+.3f}" if xs else "—"
-        print(f"  step {int(steps[i]):>8}: mean x − centre = {offset};  " + ";  ".join(cells))
+                capsules.append({"x": float(x), "z_from_face": float(z - z_face)})
+                xs.append(float(x))
+        offset = sum(xs) / len(xs) - mid if xs else None
+        table.append({"step": int(steps[i]), "offset": offset, "capsules": capsules})
+    if args.json:
+        print(json.dumps({"opening_x": [x_lo, x_hi], "face_z": z_face, "rows": table}))
+        return 0
+    print(f"{args.results}: opening x ∈ [{x_lo}, {x_hi}] (centre {mid}), block faces at z = {z_face}")
+    for row in table:
+        cells = [f"#{k} gone" if c is None else f"#{k} x = {c['x']:.3f} z − z_face = {c['z_from_face']:+.3f}"
+                 for k, c in enumerate(row["capsules"])]
+        offset = "—" if row["offset"] is None else f"{row['offset']:+.3f}"
+        print(f"  step {row['step']:>8}: mean x − centre = {offset};  " + ";  ".join(cells))
     return 0
 
 

@@ -112,6 +112,8 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     }
     opening_occupancy_agrees(&s.results, &series);
     mouth_episodes_agree(&s.results, &series);
+    pair_offset_agrees(&s.results, &series, [e0, e1]);
+    compare_runs_agrees(&s.results, &clog.escape_steps);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
@@ -295,6 +297,83 @@ fn opening_occupancy_agrees(
 /// the capsules in the mouth (z ∈ [15, 22.5), |x − 7.5| < 9) as the series read here does; the
 /// two capsules pass in one file, so no record is jammed, and the episodes tile the records.
 /// Skipped without h5py.
+/// `scripts/pair_offset.py` shows each capsule's centroid (x, and z from the block faces at
+/// z = 19.5) as the series has it, `null` once escaped, and the mean x off the opening's centre
+/// line x = 7.5; skipped without h5py.
+fn pair_offset_agrees(
+    results: &std::path::Path,
+    series: &coordinator::output::CapsuleSeries,
+    escapes: [u64; 2],
+) {
+    // A record with both capsules in the channel, and the first escape.
+    let before = series
+        .step
+        .iter()
+        .position(|&s| s >= escapes[0] / 2)
+        .unwrap();
+    let at = [series.step[before], escapes[0]];
+    let steps = format!("{},{}", at[0], at[1]);
+    let Some(figures) = script_json("pair_offset.py", results, &["--steps", &steps, "--json"])
+    else {
+        return;
+    };
+    assert_eq!(figures["opening_x"], serde_json::json!([1.5, 13.5]));
+    let rows = figures["rows"].as_array().unwrap();
+    for (r, &step) in rows.iter().zip(&at) {
+        assert_eq!(r["step"], step);
+        let i = series.step.iter().position(|&s| s == step).unwrap();
+        let mut xs = Vec::new();
+        for (k, c) in r["capsules"].as_array().unwrap().iter().enumerate() {
+            if step >= escapes[k] {
+                assert!(
+                    c.is_null(),
+                    "capsule {k} escaped at {} ≤ {step}",
+                    escapes[k]
+                );
+                continue;
+            }
+            let [x, _, z] = series.centroid[i][k];
+            assert_eq!(c["x"].as_f64().unwrap(), x);
+            assert!((c["z_from_face"].as_f64().unwrap() - (z - 19.5)).abs() < 1e-12);
+            xs.push(x);
+        }
+        if xs.is_empty() {
+            assert!(r["offset"].is_null(), "{r}");
+            continue;
+        }
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let offset = r["offset"].as_f64();
+        assert!(
+            offset.is_some_and(|o| (o - (mean - 7.5)).abs() < 1e-12),
+            "{r} against the mean x {mean}"
+        );
+    }
+}
+
+/// `scripts/compare_runs.py` of a run against itself gives both columns alike and N(t) as the
+/// escape steps say; skipped without h5py.
+fn compare_runs_agrees(results: &std::path::Path, escapes: &[Option<u64>]) {
+    let path = results.to_str().unwrap();
+    let Some(figures) = script_json(
+        "compare_runs.py",
+        results,
+        &[path, "--steps", "0,1000000", "--json"],
+    ) else {
+        return;
+    };
+    let last = figures["last_common_step"].as_u64().unwrap();
+    for (r, step) in figures["rows"].as_array().unwrap().iter().zip([0, last]) {
+        let n = r["n"].as_array().unwrap();
+        assert_eq!(n[0], n[1]);
+        assert_eq!(r["q"][0], r["q"][1]);
+        let escaped = escapes
+            .iter()
+            .filter(|e| e.is_some_and(|e| e <= step))
+            .count();
+        assert_eq!(n[0].as_u64(), Some(escaped as u64), "N at step {step}");
+    }
+}
+
 fn mouth_episodes_agree(results: &std::path::Path, series: &coordinator::output::CapsuleSeries) {
     let Some(figures) = script_json("mouth_episodes.py", results, &["--json"]) else {
         return;
