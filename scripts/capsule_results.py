@@ -26,3 +26,13 @@ def open_capsule_results(path, needs=("capsules/series/centroid", "clogging")):
         print(f"{path}: no capsule records yet", file=sys.stderr)
         return None
     return f
+
+
+def parse_steps(text):
+    """The whole steps of a comma-separated `--steps` value, or None after saying on stderr why
+    it is not one."""
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        print(f"--steps {text}: give whole steps separated by commas", file=sys.stderr)
+        return None

@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from capsule_results import open_capsule_results
+from capsule_results import open_capsule_results, parse_steps
 
 
 def nearest(steps, values, step):
@@ -50,10 +50,8 @@ def main() -> int:
         return 2
     last = min(int(r["c_step"][-1]) for r in runs)
     if args.steps:
-        try:
-            steps = [int(s) for s in args.steps.split(",")]
-        except ValueError:
-            print(f"--steps {args.steps}: give whole steps separated by commas", file=sys.stderr)
+        steps = parse_steps(args.steps)
+        if steps is None:
             return 2
     else:
         steps = list(range(100000, last + 1, 100000)) or [last]

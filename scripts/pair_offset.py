@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from capsule_results import open_capsule_results
+from capsule_results import open_capsule_results, parse_steps
 from mouth_episodes import geometry
 
 
@@ -40,10 +40,8 @@ def main() -> int:
     mid = 0.5 * (x_lo + x_hi)
     n = len(steps)
     if args.steps:
-        try:
-            wanted = [int(s) for s in args.steps.split(",")]
-        except ValueError:
-            print(f"--steps {args.steps}: give whole steps separated by commas", file=sys.stderr)
+        wanted = parse_steps(args.steps)
+        if wanted is None:
             return 2
         rows = [min(range(n), key=lambda i: abs(int(steps[i]) - s)) for s in wanted]
     else:

@@ -18,8 +18,7 @@ use crate::icosphere::{Mesh, MeshError, icosphere};
 use crate::placement::{PlacementError, place_capsules};
 use crate::reference::{Reference, ReferenceError};
 use crate::repulsion::{
-    Repulsion, RepulsionError, RepulsionStats, RepulsionWorkspace, Walls, add_repulsion,
-    add_repulsion_recording,
+    Repulsion, RepulsionError, RepulsionStats, RepulsionWorkspace, Walls, add_repulsion_recording,
 };
 use crate::strain::{NeoHookean, Skalak, add_strain_forces};
 use crate::volume::add_volume_forces;
@@ -237,18 +236,10 @@ impl CapsuleSet {
     pub fn add_repulsion_forces(
         &mut self,
     ) -> Result<(RepulsionStats, FrictionStats), CapsuleError> {
-        let Some(friction) = &mut self.friction else {
-            let stats = add_repulsion(
-                &self.repulsion,
-                &self.walls,
-                &self.positions,
-                self.nodes_per_capsule,
-                &mut self.repulsion_ws,
-                &mut self.forces,
-            )?;
-            return Ok((stats, FrictionStats::default()));
-        };
-        friction.contacts.clear();
+        let mut friction = self.friction.as_mut();
+        if let Some(f) = friction.as_mut() {
+            f.contacts.clear();
+        }
         let stats = add_repulsion_recording(
             &self.repulsion,
             &self.walls,
@@ -256,9 +247,11 @@ impl CapsuleSet {
             self.nodes_per_capsule,
             &mut self.repulsion_ws,
             &mut self.forces,
-            &mut friction.contacts,
+            friction.as_mut().map(|f| &mut f.contacts),
         )?;
-        let friction_stats = friction.apply(&self.walls, &self.positions, &mut self.forces);
+        let friction_stats = friction
+            .map(|f| f.apply(&self.walls, &self.positions, &mut self.forces))
+            .unwrap_or_default();
         Ok((stats, friction_stats))
     }
 

@@ -688,20 +688,13 @@ pub fn add_repulsion(
     ws: &mut RepulsionWorkspace,
     forces: &mut [Vector3<f64>],
 ) -> Result<RepulsionStats, RepulsionError> {
-    add_repulsion_into(
-        rep,
-        walls,
-        positions,
-        nodes_per_capsule,
-        ws,
-        forces,
-        &mut (),
-    )
+    add_repulsion_recording(rep, walls, positions, nodes_per_capsule, ws, forces, None)
 }
 
-/// [`add_repulsion`], also appending every contact (node pair or node–boundary closer than δ₀,
-/// with its normal and force) to `contacts`, in the order the forces were added. Only the
-/// surface law records wall contacts (`capsules.friction` requires it).
+/// [`add_repulsion`], with `contacts` also appending every contact (node pair or node–boundary
+/// closer than δ₀, with its normal and force) to it, in the order the forces were added. Only
+/// the surface law records wall contacts (`capsules.friction` requires it). Without `contacts`
+/// nothing is recorded, at no cost.
 pub fn add_repulsion_recording(
     rep: &Repulsion,
     walls: &Walls,
@@ -709,17 +702,22 @@ pub fn add_repulsion_recording(
     nodes_per_capsule: usize,
     ws: &mut RepulsionWorkspace,
     forces: &mut [Vector3<f64>],
-    contacts: &mut Vec<Contact>,
+    contacts: Option<&mut Vec<Contact>>,
 ) -> Result<RepulsionStats, RepulsionError> {
-    add_repulsion_into(
-        rep,
-        walls,
-        positions,
-        nodes_per_capsule,
-        ws,
-        forces,
-        contacts,
-    )
+    match contacts {
+        Some(list) => {
+            add_repulsion_into(rep, walls, positions, nodes_per_capsule, ws, forces, list)
+        }
+        None => add_repulsion_into(
+            rep,
+            walls,
+            positions,
+            nodes_per_capsule,
+            ws,
+            forces,
+            &mut (),
+        ),
+    }
 }
 
 fn add_repulsion_into(
