@@ -25,6 +25,7 @@
 //! for bit) and follow the capsules when some leave through the outlet.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::Vector3;
 
@@ -65,13 +66,35 @@ pub struct FrictionStats {
     pub max_force: f64,
 }
 
+/// The hash of a spring's key: one multiply-rotate per u64 (the keys are node indices, not
+/// input from outside, so no protection against chosen collisions is needed; the default
+/// SipHash cost most of the friction pass).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+}
+
 /// The friction law and every open contact's spring. Keys: `node << 32 | other`, flat node
 /// indices of the capsule set (`other` ≥ [`WALL_CONTACT`] for a wall).
 #[derive(Debug, Clone)]
 pub struct Friction {
     /// μ and k_t.
     pub law: FrictionLaw,
-    springs: HashMap<u64, Spring>,
+    springs: HashMap<u64, Spring, BuildHasherDefault<KeyHasher>>,
     /// Contacts of the current evaluation, filled by the repulsion (reused).
     pub contacts: Vec<Contact>,
     epoch: u64,
@@ -90,7 +113,7 @@ impl Friction {
     pub fn new(law: FrictionLaw, nodes: usize) -> Friction {
         Friction {
             law,
-            springs: HashMap::with_capacity(nodes),
+            springs: HashMap::with_capacity_and_hasher(nodes, Default::default()),
             contacts: Vec::with_capacity(nodes),
             epoch: 0,
         }
