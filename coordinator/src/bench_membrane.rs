@@ -69,11 +69,7 @@ pub fn bench_membrane(
 ) -> Result<MembraneBench, MembraneBenchError> {
     let mut scene = paper_scene(38, 2.25, 0.01, 1, 1)?;
     if let (Some(coefficient), Some(c)) = (friction, scene.capsules.as_mut()) {
-        c.friction = Some(protocol::scene::Friction {
-            coefficient,
-            stiffness: None,
-            contacts: Default::default(),
-        });
+        c.friction = Some(protocol::scene::Friction::with_coefficient(coefficient));
     }
     let counts: Vec<usize> = if all_threads > 1 {
         vec![1, all_threads]

@@ -48,11 +48,7 @@ fn force_evaluations_allocate_nothing() {
     // forgotten): still nothing once the springs' table has its room.
     let mut scene = paper_scene(38);
     if let Some(c) = scene.capsules.as_mut() {
-        c.friction = Some(protocol::scene::Friction {
-            coefficient: 0.5,
-            stiffness: None,
-            contacts: Default::default(),
-        });
+        c.friction = Some(protocol::scene::Friction::with_coefficient(0.5));
     }
     let mut set = CapsuleSet::from_scene(&scene, 2).unwrap();
     deform(&mut set);

@@ -297,11 +297,7 @@ fn every_paper_case_file_is_the_papers_scene_with_the_knobs_of_its_name() {
             Some((knobs, mu)) => (knobs, Some(mu.parse::<f64>().unwrap_or(f64::NAN))),
             None => (name.as_str(), None),
         };
-        want.friction = mu.map(|coefficient| protocol::scene::Friction {
-            coefficient,
-            stiffness: None,
-            contacts: Default::default(),
-        });
+        want.friction = mu.map(protocol::scene::Friction::with_coefficient);
         want.repulsion_strength = match knobs.split_once("-eps") {
             Some((_, eps)) => eps.parse().unwrap_or(f64::NAN),
             None => caps.repulsion_strength,

@@ -294,6 +294,15 @@ impl FrictionContacts {
 }
 
 impl Friction {
+    /// Coefficient μ at every contact, with the default stiffness.
+    pub fn with_coefficient(coefficient: f64) -> Friction {
+        Friction {
+            coefficient,
+            stiffness: None,
+            contacts: FrictionContacts::All,
+        }
+    }
+
     /// k_t: the given stiffness, or 16 ε̄/δ₀³ for repulsion strength ε̄ and range δ₀.
     pub fn stiffness_for(&self, strength: f64, range: f64) -> f64 {
         self.stiffness
