@@ -123,6 +123,61 @@ fn flow_clock() -> ClogClock {
     ClogClock::Flow
 }
 
+/// What made a record a progress record (docs/CLOGGING.md, "Progress"): the capsule that
+/// reset the clock, so that a user can tell a capsule passing from a pile compacting beside
+/// the opening.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ProgressBy {
+    /// Capsule `capsule` (original index) passed the constriction exit or left at the outlet
+    /// (the lowest such index when several did at one record).
+    Escape {
+        /// Original capsule index.
+        capsule: usize,
+    },
+    /// Watched capsule `capsule` advanced its centroid along z by at least the progress
+    /// threshold, from `from_z` (its reference: where it was at the last progress record) to
+    /// `to_z`; `x` is its centroid's x now (lattice spacings). The capsule that advanced most
+    /// when several did.
+    Advance {
+        /// Original capsule index.
+        capsule: usize,
+        /// Centroid z at the last progress record.
+        from_z: f64,
+        /// Centroid z now.
+        to_z: f64,
+        /// Centroid x now.
+        x: f64,
+    },
+}
+
+impl ProgressBy {
+    /// In words, with where the capsule is across x against the opening `[x_lo, x_hi]`.
+    pub fn describe(&self, opening_x: [f64; 2]) -> String {
+        match *self {
+            ProgressBy::Escape { capsule } => format!("capsule {capsule} escaped"),
+            ProgressBy::Advance {
+                capsule,
+                from_z,
+                to_z,
+                x,
+            } => {
+                let [lo, hi] = opening_x;
+                let across = if x < lo {
+                    format!("{:.1} beside the opening's edge x = {lo}", lo - x)
+                } else if x > hi {
+                    format!("{:.1} beside the opening's edge x = {hi}", x - hi)
+                } else {
+                    "in line with the opening".into()
+                };
+                format!(
+                    "capsule {capsule} advanced {:.2} along z ({from_z:.2} → {to_z:.2}) at x = {x:.2}, {across}",
+                    to_z - from_z
+                )
+            }
+        }
+    }
+}
+
 /// One record of N(t) and the clock of the criterion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClogRecord {
@@ -136,6 +191,8 @@ pub struct ClogRecord {
     pub flow_throughs: f64,
     /// Flow-through times since the last progress record.
     pub since_progress: f64,
+    /// What made this record a progress record (`None`: not one, or the first record).
+    pub progress: Option<ProgressBy>,
 }
 
 impl ClogWatch {
@@ -225,6 +282,7 @@ impl ClogWatch {
         let first = !self.started;
         self.started = true;
         let mut progress = false;
+        let mut by: Option<ProgressBy> = None;
         let threshold = self.criterion.progress * self.diameter;
         let watch_from = self.watched_from(&centroids);
         for (k, c) in centroids.iter().enumerate().take(self.escape_step.len()) {
@@ -233,8 +291,25 @@ impl ClogWatch {
             }
             match c {
                 Some(z) if *z < self.exit_z => {
-                    if !first && *z >= watch_from && *z - self.reference_z[k] >= threshold {
+                    let from_z = self.reference_z[k];
+                    if !first && *z >= watch_from && *z - from_z >= threshold {
                         progress = true;
+                        let farther = match by {
+                            None => true,
+                            Some(ProgressBy::Advance {
+                                from_z: f, to_z: t, ..
+                            }) => *z - from_z > t - f,
+                            Some(ProgressBy::Escape { .. }) => false,
+                        };
+                        if farther {
+                            let x = xyz[k].map_or(f64::NAN, |p| p[0]);
+                            by = Some(ProgressBy::Advance {
+                                capsule: k,
+                                from_z,
+                                to_z: *z,
+                                x,
+                            });
+                        }
                     }
                 }
                 // Past the exit, or removed at the outlet (which lies beyond the exit).
@@ -242,6 +317,9 @@ impl ClogWatch {
                     self.escape_step[k] = Some(step);
                     self.escapees += 1;
                     progress = true;
+                    if !matches!(by, Some(ProgressBy::Escape { .. })) {
+                        by = Some(ProgressBy::Escape { capsule: k });
+                    }
                 }
             }
         }
@@ -317,6 +395,7 @@ impl ClogWatch {
             present,
             flow_throughs: self.flow_throughs,
             since_progress: since,
+            progress: by,
         }
     }
 
@@ -376,6 +455,11 @@ impl ClogWatch {
     /// it (older than the choice of clock).
     pub fn peak_flow(&self) -> Option<f64> {
         self.peak_flow.filter(|q| *q > 0.0)
+    }
+
+    /// The x range [x_lo, x_hi] of the opening, between its faces (lattice spacings).
+    pub fn opening_x(&self) -> [f64; 2] {
+        [self.front[0], self.front[1]]
     }
 
     /// Upstream end z of the entrance zone (`None` for a watch made without the scene).
@@ -586,6 +670,43 @@ mod tests {
         let d = w.decision().unwrap();
         assert_eq!(d.in_front, 2);
         assert!(d.reason.contains("plug the opening"), "{}", d.reason);
+    }
+
+    /// Each progress record names what reset the clock: the capsule that advanced most (with
+    /// its reference and new z, and its x against the opening), or the escapee, which wins over
+    /// an advance at the same record; other records name nothing.
+    #[test]
+    fn a_progress_record_names_the_capsule_that_reset_the_clock() {
+        let mut w = watch(3);
+        w.front = [4.0, 12.0, 80.0];
+        let at = |x: f64, z: f64| Some([x, 5.0, z]);
+        let first = w.observe(0, 12.5, &[at(8.0, 95.0), at(1.0, 90.0), at(8.0, 140.0)]);
+        assert_eq!(first.progress, None);
+        // Below the threshold (2) for all: nothing.
+        let r = w.observe(10, 12.5, &[at(8.0, 96.0), at(1.0, 91.5), at(8.0, 141.0)]);
+        assert_eq!(r.progress, None);
+        // Capsule 1 (beside the opening) advances 3, capsule 0 only 2.5: capsule 1 is named.
+        let r = w.observe(20, 12.5, &[at(8.0, 97.5), at(1.0, 93.0), at(8.0, 141.0)]);
+        assert_eq!(
+            r.progress,
+            Some(ProgressBy::Advance {
+                capsule: 1,
+                from_z: 90.0,
+                to_z: 93.0,
+                x: 1.0
+            })
+        );
+        let text = r.progress.unwrap().describe(w.opening_x());
+        assert!(
+            text.contains("capsule 1 advanced 3.00") && text.contains("3.0 beside"),
+            "{text}"
+        );
+        // The references were reset at 20: capsule 0's 97.5 → 99 is 1.5, no progress; capsule 2
+        // escapes while capsule 1 advances 4: the escape is named.
+        let r = w.observe(30, 12.5, &[at(8.0, 99.0), at(1.0, 97.0), at(8.0, 151.0)]);
+        assert_eq!(r.progress, Some(ProgressBy::Escape { capsule: 2 }));
+        let r = w.observe(40, 12.5, &[at(8.0, 99.5), at(1.0, 97.0), None]);
+        assert_eq!(r.progress, None);
     }
 
     #[test]

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use protocol::scene::{ClogCriterion, validate};
 
-use crate::clog::{ClogRecord, ClogState, ClogWatch};
+use crate::clog::{Blockage, ClogRecord, ClogState, ClogWatch, ProgressBy};
 use crate::plot::PlotError;
 use crate::plot::read::Results;
 use crate::run::deciding_blockage_end;
@@ -44,6 +44,33 @@ impl Replay {
                 Some((b, _)) if b >= t => best,
                 _ => Some((t, s)),
             })
+    }
+
+    /// Every blockage of the replay that ended, with what ended it: the progress of the record
+    /// at its end step (an escape, or which watched capsule advanced, from where to where).
+    pub fn blockage_endings(&self) -> Vec<(Blockage, Option<ProgressBy>)> {
+        self.watch
+            .blockages()
+            .iter()
+            .filter_map(|b| {
+                let end = b.end_step?;
+                let by = self
+                    .records
+                    .iter()
+                    .find(|r| r.step == end)
+                    .and_then(|r| r.progress);
+                Some((*b, by))
+            })
+            .collect()
+    }
+
+    /// The last progress record of the replay: its step and what made it (`None`: no record
+    /// after the first was one).
+    pub fn last_progress(&self) -> Option<(u64, ProgressBy)> {
+        self.records
+            .iter()
+            .rev()
+            .find_map(|r| r.progress.map(|p| (r.step, p)))
     }
 
     /// One line: the state reached, when, and why (or how far the clock got).
@@ -187,6 +214,7 @@ mod tests {
             present,
             flow_throughs: step as f64 / 100.0,
             since_progress,
+            progress: None,
         }
     }
 

@@ -721,6 +721,7 @@ fn decide(
     } else {
         windows.to_vec()
     };
+    let mut last_replay = None;
     for w in windows {
         let mut c = criterion.clone();
         c.window = w;
@@ -751,6 +752,27 @@ fn decide(
             c.blockage,
             r.verdict()
         );
+        last_replay = Some(r);
+    }
+    // What reset the clock: the same progress records for every window (the window only
+    // decides when a stretch without them is long enough).
+    if let Some(r) = last_replay {
+        let opening = r.watch.opening_x();
+        for (b, by) in r.blockage_endings() {
+            println!(
+                "  blockage from step {} to {} ({:.2} t_c) ended: {}",
+                b.start_step,
+                b.end_step.unwrap_or(b.start_step),
+                b.flow_throughs,
+                by.map_or_else(
+                    || "(no progress record at its end)".into(),
+                    |p| p.describe(opening)
+                )
+            );
+        }
+        if let Some((step, by)) = r.last_progress() {
+            println!("  last progress at step {step}: {}", by.describe(opening));
+        }
     }
     Ok(())
 }

@@ -438,6 +438,27 @@ fn criterion_replay_agrees(results: &std::path::Path, recorded: &RecordedClock, 
     assert_eq!(bits(&tau), bits(&recorded.flow_throughs));
     assert_eq!(r.state(), ClogState::Evacuated);
     assert_eq!(r.watch.evacuation_step(), Some(t_evac));
+    // Each record at which capsules escaped names the lowest-indexed of them as its progress,
+    // and the last progress is the evacuation.
+    let mut named = 0;
+    for rec in &r.records {
+        let first = r
+            .watch
+            .escape_steps()
+            .iter()
+            .position(|s| *s == Some(rec.step));
+        if let Some(k) = first {
+            assert_eq!(
+                rec.progress,
+                Some(coordinator::clog::ProgressBy::Escape { capsule: k }),
+                "step {}",
+                rec.step
+            );
+            named += 1;
+        }
+    }
+    assert!(named > 0, "no escape record");
+    assert_eq!(r.last_progress().map(|(s, _)| s), Some(t_evac));
     // Watching every capsule upstream of the exit replays too, to the same evacuation.
     let mut all = scene.run.clog.clone();
     all.watch = ClogWatched::Upstream;

@@ -1031,6 +1031,17 @@ fn drive<S: iceoryx2::service::Service>(
                 let was_decided = w.decision().is_some();
                 let rec = w.observe(step, s.flow_rate, &c.centroids());
                 o.append(&rec, w.escape_steps(), w.blockages())?;
+                if let (Some(by), Some(b)) = (rec.progress, w.blockages().last())
+                    && b.end_step == Some(step)
+                {
+                    tracing::info!(
+                        step,
+                        "the blockage since step {} ended after {:.2} t_c: {}",
+                        b.start_step,
+                        b.flow_throughs,
+                        by.describe(w.opening_x())
+                    );
+                }
                 health = format!(
                     "  N = {}/{n0}  τ = {:.2} t_c (still {:.2})  {}{health}",
                     rec.escapees,
