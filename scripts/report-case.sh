@@ -60,7 +60,7 @@ cp "$dir/summary.json" "$dest/$case_name-summary.json"
         echo "\$ clogsim decide $case_name --clock $clock --window 1,2,5"
         "$clogsim" decide "$results" --clock "$clock" --window 1,2,5
         echo "\$ clogsim decide $case_name --clock $clock --window 5 --watch upstream"
-        "$clogsim" decide "$results" --clock "$clock" --window 5 --watch upstream | tail -n 1
+        "$clogsim" decide "$results" --clock "$clock" --window 5 --watch upstream | grep " window 5 t_c: "
     done
 } >"$dest/$case_name-decide.txt"
 "$python" scripts/opening_occupancy.py "$results" >"$dest/$case_name-occupancy.txt"
