@@ -36,3 +36,8 @@ def parse_steps(text):
     except ValueError:
         print(f"--steps {text}: give whole steps separated by commas", file=sys.stderr)
         return None
+
+
+def nearest_record(steps, step):
+    """The index of the record nearest `step` in the record steps `steps`."""
+    return min(range(len(steps)), key=lambda i: abs(int(steps[i]) - step))

@@ -13,13 +13,12 @@ import argparse
 import json
 import sys
 
-from capsule_results import open_capsule_results, parse_steps
+from capsule_results import nearest_record, open_capsule_results, parse_steps
 
 
 def nearest(steps, values, step):
-    """The value of the record nearest `step` (steps sorted)."""
-    best = min(range(len(steps)), key=lambda i: abs(int(steps[i]) - step))
-    return values[best]
+    """The value of the record nearest `step`."""
+    return values[nearest_record(steps, step)]
 
 
 def read(path):

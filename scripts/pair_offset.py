@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from capsule_results import open_capsule_results, parse_steps
+from capsule_results import nearest_record, open_capsule_results, parse_steps
 from mouth_episodes import geometry
 
 
@@ -43,7 +43,7 @@ def main() -> int:
         wanted = parse_steps(args.steps)
         if wanted is None:
             return 2
-        rows = [min(range(n), key=lambda i: abs(int(steps[i]) - s)) for s in wanted]
+        rows = [nearest_record(steps, s) for s in wanted]
     else:
         rows = sorted({round(k * (n - 1) / 9) for k in range(10)})
     table = []

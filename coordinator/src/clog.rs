@@ -281,8 +281,10 @@ impl ClogWatch {
         self.previous = Some((step, rate));
         let first = !self.started;
         self.started = true;
-        let mut progress = false;
-        let mut by: Option<ProgressBy> = None;
+        // The first capsule to escape at this record, and the watched capsule that advanced
+        // most past the threshold (with its reference z and its z now).
+        let mut escaped: Option<usize> = None;
+        let mut advanced: Option<(usize, f64, f64)> = None;
         let threshold = self.criterion.progress * self.diameter;
         let watch_from = self.watched_from(&centroids);
         for (k, c) in centroids.iter().enumerate().take(self.escape_step.len()) {
@@ -292,37 +294,34 @@ impl ClogWatch {
             match c {
                 Some(z) if *z < self.exit_z => {
                     let from_z = self.reference_z[k];
-                    if !first && *z >= watch_from && *z - from_z >= threshold {
-                        progress = true;
-                        let farther = match by {
-                            None => true,
-                            Some(ProgressBy::Advance {
-                                from_z: f, to_z: t, ..
-                            }) => *z - from_z > t - f,
-                            Some(ProgressBy::Escape { .. }) => false,
-                        };
-                        if farther {
-                            let x = xyz[k].map_or(f64::NAN, |p| p[0]);
-                            by = Some(ProgressBy::Advance {
-                                capsule: k,
-                                from_z,
-                                to_z: *z,
-                                x,
-                            });
-                        }
+                    if !first
+                        && *z >= watch_from
+                        && *z - from_z >= threshold
+                        && advanced.is_none_or(|(_, f, t)| *z - from_z > t - f)
+                    {
+                        advanced = Some((k, from_z, *z));
                     }
                 }
                 // Past the exit, or removed at the outlet (which lies beyond the exit).
                 _ => {
                     self.escape_step[k] = Some(step);
                     self.escapees += 1;
-                    progress = true;
-                    if !matches!(by, Some(ProgressBy::Escape { .. })) {
-                        by = Some(ProgressBy::Escape { capsule: k });
-                    }
+                    escaped.get_or_insert(k);
                 }
             }
         }
+        // What made this a progress record: an escape wins over an advance.
+        let by = match (escaped, advanced) {
+            (Some(capsule), _) => Some(ProgressBy::Escape { capsule }),
+            (None, Some((capsule, from_z, to_z))) => Some(ProgressBy::Advance {
+                capsule,
+                from_z,
+                to_z,
+                x: xyz[capsule].map_or(f64::NAN, |p| p[0]),
+            }),
+            (None, None) => None,
+        };
+        let progress = by.is_some();
         let present = centroids.iter().filter(|c| c.is_some()).count();
         if progress || first {
             for (r, c) in self.reference_z.iter_mut().zip(&centroids) {

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use protocol::scene::{ClogCriterion, validate};
 
-use crate::clog::{Blockage, ClogRecord, ClogState, ClogWatch, ProgressBy};
+use crate::clog::{ClogRecord, ClogState, ClogWatch, ProgressBy};
 use crate::plot::PlotError;
 use crate::plot::read::Results;
 use crate::run::deciding_blockage_end;
@@ -46,9 +46,10 @@ impl Replay {
             })
     }
 
-    /// Every blockage of the replay that ended, with what ended it: the progress of the record
-    /// at its end step (an escape, or which watched capsule advanced, from where to where).
-    pub fn blockage_endings(&self) -> Vec<(Blockage, Option<ProgressBy>)> {
+    /// Every blockage of the replay that ended — its start step, end step and length in t_c —
+    /// with what ended it: the progress of the record at its end step (an escape, or which
+    /// watched capsule advanced, from where to where).
+    pub fn blockage_endings(&self) -> Vec<(u64, u64, f64, Option<ProgressBy>)> {
         self.watch
             .blockages()
             .iter()
@@ -59,7 +60,7 @@ impl Replay {
                     .iter()
                     .find(|r| r.step == end)
                     .and_then(|r| r.progress);
-                Some((*b, by))
+                Some((b.start_step, end, b.flow_throughs, by))
             })
             .collect()
     }

@@ -758,12 +758,9 @@ fn decide(
     // decides when a stretch without them is long enough).
     if let Some(r) = last_replay {
         let opening = r.watch.opening_x();
-        for (b, by) in r.blockage_endings() {
+        for (start, end, length, by) in r.blockage_endings() {
             println!(
-                "  blockage from step {} to {} ({:.2} t_c) ended: {}",
-                b.start_step,
-                b.end_step.unwrap_or(b.start_step),
-                b.flow_throughs,
+                "  blockage from step {start} to {end} ({length:.2} t_c) ended: {}",
                 by.map_or_else(
                     || "(no progress record at its end)".into(),
                     |p| p.describe(opening)
