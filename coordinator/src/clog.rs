@@ -252,11 +252,11 @@ impl ClogWatch {
     }
 
     /// Takes the record of `step`: flow rate `q` (volume per step through a cross-section) and
-    /// `centroids[k]` = capsule k's centroid [x, y, z], `None` for a capsule no longer simulated
+    /// `xyz[k]` = capsule k's centroid [x, y, z], `None` for a capsule no longer simulated
     /// (removed at the outlet: it escaped). Returns the record; [`ClogWatch::decision`] tells
-    /// whether this record decided the run. Records after a decision keep counting.
+    /// whether this record decided the run. Records after a decision keep counting. Allocates only
+    /// when a blockage begins or the run is decided (it runs in the time loop at every status record).
     pub fn observe(&mut self, step: u64, q: f64, xyz: &[Option<[f64; 3]>]) -> ClogRecord {
-        let centroids: Vec<Option<f64>> = xyz.iter().map(|c| c.map(|c| c[2])).collect();
         let [x_lo, x_hi, z_lo] = self.front;
         let in_front = xyz
             .iter()
@@ -286,20 +286,20 @@ impl ClogWatch {
         let mut escaped: Option<usize> = None;
         let mut advanced: Option<(usize, f64, f64)> = None;
         let threshold = self.criterion.progress * self.diameter;
-        let watch_from = self.watched_from(&centroids);
-        for (k, c) in centroids.iter().enumerate().take(self.escape_step.len()) {
+        let watch_from = self.watched_from(xyz);
+        for (k, c) in xyz.iter().enumerate().take(self.escape_step.len()) {
             if self.escape_step[k].is_some() {
                 continue;
             }
-            match c {
-                Some(z) if *z < self.exit_z => {
+            match c.map(|c| c[2]) {
+                Some(z) if z < self.exit_z => {
                     let from_z = self.reference_z[k];
                     if !first
-                        && *z >= watch_from
-                        && *z - from_z >= threshold
-                        && advanced.is_none_or(|(_, f, t)| *z - from_z > t - f)
+                        && z >= watch_from
+                        && z - from_z >= threshold
+                        && advanced.is_none_or(|(_, f, t)| z - from_z > t - f)
                     {
-                        advanced = Some((k, from_z, *z));
+                        advanced = Some((k, from_z, z));
                     }
                 }
                 // Past the exit, or removed at the outlet (which lies beyond the exit).
@@ -322,11 +322,11 @@ impl ClogWatch {
             (None, None) => None,
         };
         let progress = by.is_some();
-        let present = centroids.iter().filter(|c| c.is_some()).count();
+        let present = xyz.iter().filter(|c| c.is_some()).count();
         if progress || first {
-            for (r, c) in self.reference_z.iter_mut().zip(&centroids) {
-                if let Some(z) = c {
-                    *r = *z;
+            for (r, c) in self.reference_z.iter_mut().zip(xyz) {
+                if let Some(c) = c {
+                    *r = c[2];
                 }
             }
             if let Some(b) = self.blockages.last_mut()
@@ -398,20 +398,19 @@ impl ClogWatch {
         }
     }
 
-    /// The lowest centroid z of a watched capsule at this record (`centroids`: z per capsule,
+    /// The lowest centroid z of a watched capsule at this record (`xyz`: centroid per capsule,
     /// `None` if no longer simulated): the entrance zone's upstream end while some capsule not
     /// yet escaped lies in the zone (`watch = "entrance"`), else −∞ (every capsule upstream of
     /// the exit).
-    fn watched_from(&self, centroids: &[Option<f64>]) -> f64 {
+    fn watched_from(&self, xyz: &[Option<[f64; 3]>]) -> f64 {
         let Some(entrance_z) = self.entrance_z else {
             return f64::NEG_INFINITY;
         };
         let zone = entrance_z..self.exit_z;
         let occupied = || {
-            centroids
-                .iter()
+            xyz.iter()
                 .zip(&self.escape_step)
-                .any(|(c, e)| e.is_none() && c.is_some_and(|z| zone.contains(&z)))
+                .any(|(c, e)| e.is_none() && c.is_some_and(|c| zone.contains(&c[2])))
         };
         match self.criterion.watch {
             ClogWatched::Entrance if occupied() => entrance_z,

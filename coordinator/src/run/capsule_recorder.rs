@@ -100,13 +100,16 @@ impl CapsuleRecorder {
         self.present = roster.ids;
     }
 
-    /// Centroid [x, y, z] of every capsule (original index) at the last record; `None` for a
-    /// capsule no longer simulated.
-    pub fn centroids(&self) -> Vec<Option<[f64; 3]>> {
-        self.observables
-            .iter()
-            .map(|o| Some(o.centroid).filter(|c| c.iter().all(|v| v.is_finite())))
-            .collect()
+    /// Writes into `out` the centroid [x, y, z] of every capsule (original index) at the last
+    /// record; `None` for a capsule no longer simulated. `out` keeps its capacity, so a buffer
+    /// reused from record to record allocates once.
+    pub fn centroids_into(&self, out: &mut Vec<Option<[f64; 3]>>) {
+        out.clear();
+        out.extend(
+            self.observables
+                .iter()
+                .map(|o| Some(o.centroid).filter(|c| c.iter().all(|v| v.is_finite()))),
+        );
     }
 
     /// Records the snapshot of `step` (the nodes of the capsules present, in roster order):

@@ -821,6 +821,9 @@ fn drive<S: iceoryx2::service::Service>(
         }
         None => None,
     };
+    // Capsule centroids at the last status record, for the clog watch (one buffer, reused).
+    let mut centroids: Vec<Option<[f64; 3]>> =
+        Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count));
     let mut clog_out = match &watch {
         Some(w) => {
             let d = Derived::of(scene);
@@ -924,7 +927,8 @@ fn drive<S: iceoryx2::service::Service>(
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
-            let rec = w.observe(0, 0.0, &c.centroids());
+            c.centroids_into(&mut centroids);
+            let rec = w.observe(0, 0.0, &centroids);
             o.append(&rec, w.escape_steps(), w.blockages())?;
         }
         // The initial shapes, for observers.
@@ -1029,7 +1033,8 @@ fn drive<S: iceoryx2::service::Service>(
             );
             if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
                 let was_decided = w.decision().is_some();
-                let rec = w.observe(step, s.flow_rate, &c.centroids());
+                c.centroids_into(&mut centroids);
+                let rec = w.observe(step, s.flow_rate, &centroids);
                 o.append(&rec, w.escape_steps(), w.blockages())?;
                 if let (Some(by), Some(b)) = (rec.progress, w.blockages().last())
                     && b.end_step == Some(step)
