@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Files the figures of a decided paper case into reports/paper-runs/ (reports/paper-runs/README.md):
 # the PNGs drawn again from its results.h5 (`clogsim plot`), summary.json, the replayed clog
-# decision per window on both clocks and with the conservative watch rule (`clogsim decide`),
+# decision per window on both clocks and with the conservative and the in-line watch rules (`clogsim decide`),
 # the capsules in the opening and at the entrance (scripts/opening_occupancy.py), the episodes of
 # the front row in the mouth of the opening and its jams (scripts/mouth_episodes.py), and the whole
 # results.h5, xz-compressed.
@@ -61,6 +61,8 @@ cp "$dir/summary.json" "$dest/$case_name-summary.json"
         "$clogsim" decide "$results" --clock "$clock" --window 1,2,5
         echo "\$ clogsim decide $case_name --clock $clock --window 5 --watch upstream"
         "$clogsim" decide "$results" --clock "$clock" --window 5 --watch upstream | grep " window 5 t_c: "
+        echo "\$ clogsim decide $case_name --clock $clock --window 5 --watch opening"
+        "$clogsim" decide "$results" --clock "$clock" --window 5 --watch opening | grep -v "recorded state"
     done
 } >"$dest/$case_name-decide.txt"
 "$python" scripts/opening_occupancy.py "$results" >"$dest/$case_name-occupancy.txt"

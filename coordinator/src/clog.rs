@@ -18,7 +18,9 @@
 //!   reference position is reset at each progress record). Watched (`run.clog.watch`): by
 //!   default the capsules in front of the opening — centroid z in the entrance zone
 //!   [L_in − `entrance_depth`·d, z_exit), any x — or, while that zone is empty, every capsule
-//!   upstream of the exit; with `watch = "upstream"` always every capsule upstream of the exit.
+//!   upstream of the exit; with `watch = "opening"` only those of the zone whose centroid x is
+//!   within a radius of the opening's x range (in line with it), or every capsule upstream
+//!   while none is; with `watch = "upstream"` always every capsule upstream of the exit.
 //! - **Blockages**: a stretch without progress that lasts at least `blockage` t_c is a
 //!   blockage; if progress comes back it is recorded as **transient** (start, end). If it lasts
 //!   `window` t_c the run is decided **clogged**, at that record. The run is decided
@@ -116,6 +118,30 @@ pub struct ClogWatch {
     previous: Option<(u64, f64)>,
     blockages: Vec<Blockage>,
     decision: Option<Decision>,
+}
+
+/// The capsules watched for progress at one record (`ClogWatch::watched`); the exit bounds
+/// every kind from downstream.
+#[derive(Debug, Clone, Copy)]
+enum Watched {
+    /// Every capsule upstream of the exit.
+    Upstream,
+    /// Centroid z ≥ `from_z` and, if `x` = [lo, hi], lo < centroid x < hi.
+    Zone { from_z: f64, x: Option<[f64; 2]> },
+}
+
+impl Watched {
+    /// Whether a capsule with centroid x, z (upstream of the exit) is watched.
+    fn contains(self, x: f64, z: f64) -> bool {
+        match self {
+            Watched::Upstream => true,
+            Watched::Zone { from_z, x: None } => z >= from_z,
+            Watched::Zone {
+                from_z,
+                x: Some([lo, hi]),
+            } => z >= from_z && x > lo && x < hi,
+        }
+    }
 }
 
 /// The clock of a watch saved before the clock could be chosen.
@@ -286,16 +312,16 @@ impl ClogWatch {
         let mut escaped: Option<usize> = None;
         let mut advanced: Option<(usize, f64, f64)> = None;
         let threshold = self.criterion.progress * self.diameter;
-        let watch_from = self.watched_from(xyz);
+        let watched = self.watched(xyz);
         for (k, c) in xyz.iter().enumerate().take(self.escape_step.len()) {
             if self.escape_step[k].is_some() {
                 continue;
             }
-            match c.map(|c| c[2]) {
-                Some(z) if z < self.exit_z => {
+            match *c {
+                Some([x, _, z]) if z < self.exit_z => {
                     let from_z = self.reference_z[k];
                     if !first
-                        && z >= watch_from
+                        && watched.contains(x, z)
                         && z - from_z >= threshold
                         && advanced.is_none_or(|(_, f, t)| z - from_z > t - f)
                     {
@@ -368,10 +394,17 @@ impl ClogWatch {
                 } else {
                     "no capsule in front of the opening: the ones left are held elsewhere (e.g. in the corners of the entrance) while the opening is free".into()
                 };
-                let watched = if watch_from > f64::NEG_INFINITY {
-                    format!("in front of the opening (z ≥ {watch_from:.1})")
-                } else {
-                    "upstream of the exit".into()
+                let watched = match watched {
+                    Watched::Zone { from_z, x: None } => {
+                        format!("in front of the opening (z ≥ {from_z:.1})")
+                    }
+                    Watched::Zone {
+                        from_z,
+                        x: Some([lo, hi]),
+                    } => format!(
+                        "in front of the opening and in line with it (z ≥ {from_z:.1}, {lo:.1} < x < {hi:.1})"
+                    ),
+                    Watched::Upstream => "upstream of the exit".into(),
                 };
                 self.decision = Some(Decision {
                     state: ClogState::Clogged,
@@ -398,24 +431,32 @@ impl ClogWatch {
         }
     }
 
-    /// The lowest centroid z of a watched capsule at this record (`xyz`: centroid per capsule,
-    /// `None` if no longer simulated): the entrance zone's upstream end while some capsule not
-    /// yet escaped lies in the zone (`watch = "entrance"`), else −∞ (every capsule upstream of
-    /// the exit).
-    fn watched_from(&self, xyz: &[Option<[f64; 3]>]) -> f64 {
+    /// Which capsules are watched for progress at this record (`xyz`: centroid per capsule,
+    /// `None` if no longer simulated). `watch = "entrance"`: those in the entrance zone
+    /// [entrance_z, z_exit), any x, while some capsule not yet escaped lies there;
+    /// `watch = "opening"`: those in the zone whose centroid x lies within a radius of the
+    /// opening's x range, while some such capsule is there. Otherwise (and with
+    /// `watch = "upstream"`) every capsule upstream of the exit.
+    fn watched(&self, xyz: &[Option<[f64; 3]>]) -> Watched {
         let Some(entrance_z) = self.entrance_z else {
-            return f64::NEG_INFINITY;
+            return Watched::Upstream;
         };
-        let zone = entrance_z..self.exit_z;
-        let occupied = || {
-            xyz.iter()
-                .zip(&self.escape_step)
-                .any(|(c, e)| e.is_none() && c.is_some_and(|c| zone.contains(&c[2])))
+        let r = 0.5 * self.diameter;
+        let zone = match self.criterion.watch {
+            ClogWatched::Upstream => return Watched::Upstream,
+            ClogWatched::Entrance => Watched::Zone {
+                from_z: entrance_z,
+                x: None,
+            },
+            ClogWatched::Opening => Watched::Zone {
+                from_z: entrance_z,
+                x: Some([self.front[0] - r, self.front[1] + r]),
+            },
         };
-        match self.criterion.watch {
-            ClogWatched::Entrance if occupied() => entrance_z,
-            _ => f64::NEG_INFINITY,
-        }
+        let occupied = xyz.iter().zip(&self.escape_step).any(|(c, e)| {
+            e.is_none() && c.is_some_and(|[x, _, z]| z < self.exit_z && zone.contains(x, z))
+        });
+        if occupied { zone } else { Watched::Upstream }
     }
 
     /// Takes over the progress of `saved` (a watch of the same scene written to a checkpoint):
@@ -861,6 +902,66 @@ mod tests {
         upstream.entrance_z = Some(88.0);
         assert_eq!(settled_entrance_and_a_drifter(&mut upstream, 100), None);
         assert!(upstream.since_progress() < 2.5 + 1e-12);
+    }
+
+    /// A plug in line with the opening (x range [20, 30]; watched in line: 16 < x < 34 with
+    /// r = 4) standing still at z = 95, and a capsule `beside` at x = `beside_x` on the block
+    /// face creeping 2 lattice units (the threshold) per 200 steps = 2.5 t_c; the plug leaves
+    /// the zone (to z = 80, upstream of it) from record `plug_leaves` on. Returns the step the
+    /// run is decided clogged at (window 3 t_c).
+    fn plug_and_compacting_pile(
+        watch: ClogWatched,
+        beside_x: f64,
+        plug_leaves: u64,
+    ) -> Option<u64> {
+        let mut w = ClogWatch::new(
+            150.0,
+            1000.0,
+            8.0,
+            2,
+            ClogCriterion {
+                watch,
+                ..criterion()
+            },
+        );
+        w.front = [20.0, 30.0, 76.0];
+        w.entrance_z = Some(88.0);
+        let mut decided_at = None;
+        for k in 0..=100u64 {
+            let plug_z = if k < plug_leaves { 95.0 } else { 80.0 };
+            let beside = Some([beside_x, 5.0, 89.0 + k as f64 * 0.1]);
+            w.observe(k * 10, 12.5, &[Some([25.0, 5.0, plug_z]), beside]);
+            if decided_at.is_none() && w.state() == ClogState::Clogged {
+                decided_at = Some(k * 10);
+                let reason = &w.decision().unwrap().reason;
+                if watch == ClogWatched::Opening {
+                    assert!(
+                        reason.contains("in line with it (z ≥ 88.0, 16.0 < x < 34.0)"),
+                        "{reason}"
+                    );
+                }
+            }
+        }
+        decided_at
+    }
+
+    /// `watch = "opening"`: the creep of a pile on the block face beside the opening is not
+    /// progress while a capsule in line with the opening is in the zone; a capsule whose body
+    /// overlaps the opening across x is watched; with the opening's lane empty every capsule
+    /// upstream is watched again. `watch = "entrance"` counts the creep.
+    #[test]
+    fn the_opening_watch_ignores_a_pile_compacting_beside_the_opening() {
+        use ClogWatched::{Entrance, Opening};
+        // Beside it (x = 5, 11 from the opening's edge): opening decides at 3 t_c = 240 steps.
+        assert_eq!(plug_and_compacting_pile(Opening, 5.0, u64::MAX), Some(240));
+        assert_eq!(plug_and_compacting_pile(Entrance, 5.0, u64::MAX), None);
+        // Its body overlaps the opening (x = 17 > 20 − 4): watched, its creep is progress.
+        assert_eq!(plug_and_compacting_pile(Opening, 17.0, u64::MAX), None);
+        // Just out of line (x = 15.9): not watched.
+        assert_eq!(plug_and_compacting_pile(Opening, 15.9, u64::MAX), Some(240));
+        // The plug leaves the zone at record 10 (progress: it moved, but backwards, so not an
+        // advance); with nobody in line every capsule upstream is watched and the creep counts.
+        assert_eq!(plug_and_compacting_pile(Opening, 5.0, 10), None);
     }
 
     #[test]

@@ -195,6 +195,9 @@ enum WatchArg {
     Entrance,
     /// Every capsule upstream of the exit.
     Upstream,
+    /// The capsules in front of the opening and in line with it: centroid x within a radius
+    /// of the opening's x range (every capsule upstream while none is there).
+    Opening,
 }
 
 #[derive(Subcommand, Debug)]
@@ -701,6 +704,7 @@ fn decide(
         criterion.watch = match w {
             WatchArg::Entrance => ClogWatched::Entrance,
             WatchArg::Upstream => ClogWatched::Upstream,
+            WatchArg::Opening => ClogWatched::Opening,
         };
     }
     if let Some(e) = entrance_depth {
@@ -747,6 +751,10 @@ fn decide(
             match c.watch {
                 ClogWatched::Entrance => format!("entrance ({}·d deep)", c.entrance_depth),
                 ClogWatched::Upstream => "upstream".into(),
+                ClogWatched::Opening => format!(
+                    "opening ({}·d deep, in line with the opening)",
+                    c.entrance_depth
+                ),
             },
             c.progress,
             c.blockage,

@@ -464,6 +464,10 @@ fn criterion_replay_agrees(results: &std::path::Path, recorded: &RecordedClock, 
     all.watch = ClogWatched::Upstream;
     let upstream = replay(results, &all).unwrap_or_else(|e| panic!("replay: {e}"));
     assert_eq!(upstream.watch.evacuation_step(), Some(t_evac));
+    // So does watching only the capsules in line with the opening.
+    all.watch = ClogWatched::Opening;
+    let opening = replay(results, &all).unwrap_or_else(|e| panic!("replay: {e}"));
+    assert_eq!(opening.watch.evacuation_step(), Some(t_evac));
     // On the flow clock the escapes are the same and τ counts the flow that passed: never
     // more than on the free-flow clock, which runs at the highest flow rate so far.
     let mut flow = scene.run.clog.clone();

@@ -10,7 +10,7 @@
 //!   in flow-through times of the opening — every stretch without progress of at least
 //!   `run.clog.blockage` t_c; the ended ones are transient blockages;
 //! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64),
-//!   `watch` (string, `entrance` or `upstream`: the capsules watched for progress),
+//!   `watch` (string, `entrance`, `upstream` or `opening`: the capsules watched for progress),
 //!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`) and
 //!   `clock` (string, `free-flow` or `flow`: the flow rate of t_c = V_c/Q that `flow_throughs`,
 //!   `since_progress` and the blockage lengths are counted in). A file begun by a clogsim

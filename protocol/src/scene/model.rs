@@ -466,7 +466,7 @@ pub struct ClogCriterion {
     #[serde(default)]
     pub clock: ClogClock,
     /// Depth of the entrance zone in front of the opening, in capsule diameters d: with
-    /// `watch = "entrance"` the capsules whose centroid z lies in
+    /// `watch = "entrance"` (or `"opening"`, in line with the opening only) the capsules whose centroid z lies in
     /// [L_in − `entrance_depth`·d, z_exit) — the whole channel width, the opening included —
     /// are the ones watched for progress.
     #[serde(default = "default_entrance_depth")]
@@ -519,14 +519,21 @@ pub enum ClogWatched {
     /// suspension behind the opening has settled (more conservative; much later decisions when
     /// capsules far upstream are still drifting towards an arch).
     Upstream,
+    /// The capsules in front of the opening *and in line with it*: centroid z in the entrance
+    /// zone (as `Entrance`) and centroid x within one radius r of the opening's x range
+    /// [x_lo − r, x_hi + r], so that the capsule's body overlaps the opening across x. A pile
+    /// compacting on the block faces beside the opening is then not progress. While no such
+    /// capsule is there, every capsule upstream of the exit is watched (as `Entrance`).
+    Opening,
 }
 
 impl ClogWatched {
-    /// The name as written in scene files and results (`entrance`, `upstream`).
+    /// The name as written in scene files and results (`entrance`, `upstream`, `opening`).
     pub fn name(self) -> &'static str {
         match self {
             ClogWatched::Entrance => "entrance",
             ClogWatched::Upstream => "upstream",
+            ClogWatched::Opening => "opening",
         }
     }
 }
