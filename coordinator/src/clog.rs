@@ -280,8 +280,9 @@ impl ClogWatch {
     /// Takes the record of `step`: flow rate `q` (volume per step through a cross-section) and
     /// `xyz[k]` = capsule k's centroid [x, y, z], `None` for a capsule no longer simulated
     /// (removed at the outlet: it escaped). Returns the record; [`ClogWatch::decision`] tells
-    /// whether this record decided the run. Records after a decision keep counting. Allocates only
-    /// when a blockage begins or the run is decided (it runs in the time loop at every status record).
+    /// whether this record decided the run. Records after a decision keep counting. It runs in
+    /// the time loop at every status record and allocates only when a blockage begins or the
+    /// run is decided.
     pub fn observe(&mut self, step: u64, q: f64, xyz: &[Option<[f64; 3]>]) -> ClogRecord {
         let [x_lo, x_hi, z_lo] = self.front;
         let in_front = xyz

@@ -11,11 +11,11 @@
 //!   `run.clog.blockage` t_c; the ended ones are transient blockages;
 //! - group attributes `exit_z`, `opening_volume` V_c, `window`, `blockage`, `progress` (f64),
 //!   `watch` (string, `entrance`, `upstream` or `opening`: the capsules watched for progress),
-//!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`) and
-//!   `clock` (string, `free-flow` or `flow`: the flow rate of t_c = V_c/Q that `flow_throughs`,
-//!   `since_progress` and the blockage lengths are counted in). A file begun by a clogsim
-//!   without the last three gets them when a newer one resumes it (`clock` = `flow` then: such
-//!   a run keeps the flow clock it began with).
+//!   `entrance_z` (f64, the upstream end of the entrance zone; used with `watch = entrance`
+//!   and `opening`) and `clock` (string, `free-flow` or `flow`: the flow rate of t_c = V_c/Q
+//!   that `flow_throughs`, `since_progress` and the blockage lengths are counted in). A file
+//!   begun by a clogsim without the last three gets them when a newer one resumes it
+//!   (`clock` = `flow` then: such a run keeps the flow clock it began with).
 //!
 //! The decision itself (state, reason, step, T_evac) is written as root attributes by the run.
 //! Rows are appended `step` last, so after a crash `step` is the shortest dataset.

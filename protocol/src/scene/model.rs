@@ -466,9 +466,9 @@ pub struct ClogCriterion {
     #[serde(default)]
     pub clock: ClogClock,
     /// Depth of the entrance zone in front of the opening, in capsule diameters d: with
-    /// `watch = "entrance"` (or `"opening"`, in line with the opening only) the capsules whose centroid z lies in
-    /// [L_in − `entrance_depth`·d, z_exit) — the whole channel width, the opening included —
-    /// are the ones watched for progress.
+    /// `watch = "entrance"` the capsules whose centroid z lies in [L_in − `entrance_depth`·d,
+    /// z_exit) — the whole channel width, the opening included — are the ones watched for
+    /// progress; with `watch = "opening"` those of them in line with the opening.
     #[serde(default = "default_entrance_depth")]
     pub entrance_depth: f64,
     /// Stop the run once its state is decided (evacuated, or clogged for `window` t_c);
