@@ -11,7 +11,7 @@
 //! Measured on the 2-core AMD EPYC development machine (KVM, AVX2 + FMA kernels), 2026-12-14.
 //! The machine is shared: each figure is the median over 8 runs of this benchmark, each run
 //! started only when both cores had been idle for 0.5 s, of the per-run medians of 101 steps.
-//! "Before" is the previous version of `ibm.rs` (z-slabs of one plane in 4 colours, scalar
+//! "Before" is the previous version of the kernel (z-slabs of one plane in 4 colours, scalar
 //! 216-byte stencils, parallel iterators over markers) in an A/B harness that alternated it
 //! with this version step by step in the same 8 runs (there this version, its caches
 //! disturbed by the other, measured 13.5 / 11.4 / 10.1 ns and 0.86 ms on 2 threads).

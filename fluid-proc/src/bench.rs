@@ -38,7 +38,7 @@ pub fn copy_ceiling_mlups(solver: &mut FluidSolver, steps: u64, repeats: usize) 
 }
 
 /// STREAM-like bandwidths in GB/s over arrays of `len` f64 each (choose ≫ last-level cache),
-/// on the given pool: (copy a[i] = b[i], counted 16 B/element; triad a[i] = b[i] + s·c[i], 24 B).
+/// on the given pool: (copy a\[i\] = b\[i\], counted 16 B/element; triad a\[i\] = b\[i\] + s·c\[i\], 24 B).
 pub fn stream_bandwidth(
     pool: &rayon::ThreadPool,
     len: usize,

@@ -52,7 +52,7 @@ pub const W: [f64; Q] = [
     1.0 / 36.0,
 ];
 
-/// Index of the opposite velocity: E[OPP[i]] = −E[i].
+/// Index of the opposite velocity: E\[OPP\[i\]\] = −E\[i\].
 pub const OPP: [usize; Q] = [
     0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17,
 ];

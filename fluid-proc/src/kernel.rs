@@ -13,12 +13,12 @@
 //! flow simulations using graphics processors"), each reading and writing the same 19 places per
 //! node, so that no place is touched by two nodes and the array is updated in place:
 //! - [`StepKind::Gather`] starts from the post-collision populations in *swapped* slots,
-//!   A[ī](x) = fᵢ*(x). Node x reads fᵢ(x) = A[ī](x − eᵢ) (or, bounced, A[i](x) = f_ī*(x)),
-//!   collides, and pushes fᵢ*(x) to A[i](x + eᵢ) (or, when x + eᵢ is a wall, to A[ī](x), where
-//!   it arrives bounced back as f_ī at the next step). It leaves the array *streamed*: A[i](x)
+//!   A\[ī\](x) = fᵢ*(x). Node x reads fᵢ(x) = A\[ī\](x − eᵢ) (or, bounced, A\[i\](x) = f_ī*(x)),
+//!   collides, and pushes fᵢ*(x) to A\[i\](x + eᵢ) (or, when x + eᵢ is a wall, to A\[ī\](x), where
+//!   it arrives bounced back as f_ī at the next step). It leaves the array *streamed*: A\[i\](x)
 //!   holds the pre-collision fᵢ of the next step, less the moving-wall constants.
-//! - [`StepKind::Local`] starts from the streamed array: node x reads fᵢ(x) = A[i](x) (plus the
-//!   moving-wall constant where link i is bounced), collides, and writes fᵢ*(x) to A[ī](x),
+//! - [`StepKind::Local`] starts from the streamed array: node x reads fᵢ(x) = A\[i\](x) (plus the
+//!   moving-wall constant where link i is bounced), collides, and writes fᵢ*(x) to A\[ī\](x),
 //!   leaving the swapped slots again.
 //!
 //! Both kinds load exactly the values the pull scheme loads and collide them with the same

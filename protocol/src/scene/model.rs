@@ -193,10 +193,13 @@ pub struct Capsules {
     /// B = κ_b / (κ_s r²): dimensionless bending modulus; 0 switches bending off.
     #[serde(default = "default_bending_ratio")]
     pub bending_ratio: f64,
-    /// κ_v: volume modulus of E_v = (κ_v/2)(V − V₀)²/V₀. **[choice]**, provisional default.
+    /// κ_v: volume modulus of E_v = (κ_v/2)(V − V₀)²/V₀. **\[choice\]** (SPEC.md §3: large enough
+    /// that |V − V₀|/V₀ stays below 0.5 %), provisional default.
     #[serde(default = "default_volume_modulus")]
     pub volume_modulus: f64,
-    /// ε̄: strength of the short-range repulsion F = ε̄[(1/d)² − (1/δ₀)²]. **[choice]**, provisional default.
+    /// ε̄: strength of the short-range repulsion F = ε̄\[(1/d)² − (1/δ₀)²\]. **\[choice\]**
+    /// (SPEC.md §3: strong enough that nothing overlaps; the minimum gap is measured), provisional
+    /// default.
     #[serde(default = "default_repulsion_strength")]
     pub repulsion_strength: f64,
     /// δ₀: range of the repulsion.
