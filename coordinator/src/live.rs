@@ -348,7 +348,7 @@ fn pick<'a>(runs: &'a [Sighting], which: Option<&str>) -> Result<&'a Sighting, L
 }
 
 /// `clogsim watch`: without `which`, lists the running simulations and follows the only one;
-/// with it, follows run `which` (see [`pick`]) until it ends, one status line per
+/// with it, follows run `which` (see `pick`) until it ends, one status line per
 /// sample (redrawn in place on a terminal); with `once`, prints the latest sample and its
 /// capsule table and returns.
 pub fn watch(which: Option<&str>, once: bool, wait: Duration) -> Result<(), LiveError> {
