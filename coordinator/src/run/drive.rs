@@ -9,7 +9,7 @@ use protocol::observables::RunPhase;
 use protocol::scene::{Derived, Scene};
 
 use crate::clog::ClogWatch;
-use crate::output::{ClogLayout, ResultsFile, StatusRecord};
+use crate::output::{ClogLayout, ClogOutput, ResultsFile, StatusRecord};
 
 use super::bookkeeping::{self, Bookkeeping};
 use super::capsule_recorder::CapsuleRecorder;
@@ -45,38 +45,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     } else {
         opts.attach_timeout
     };
-    fluid.expect(ParticipantState::Hello, None);
-    if let Some(m) = membrane.as_mut() {
-        m.expect(ParticipantState::Hello, None);
-    }
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        startup,
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )?;
-    let mut participants = vec![accept_hello(&mut fluid.peer, fluid.got.map(|s| s.message))?];
-    if let Some(m) = membrane.as_mut() {
-        participants.push(accept_hello(&mut m.peer, m.got.map(|s| s.message))?);
-    }
-    results.set_attribute("participants", &participants.join("; "))?;
-    link.send_scene(toml)?;
-    fluid.expect(ParticipantState::Ready, None);
-    fluid.wake()?;
-    if let Some(m) = membrane.as_mut() {
-        m.expect(ParticipantState::Ready, None);
-        m.wake()?;
-    }
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        startup,
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )?;
+    let participants = handshake(fluid, membrane, link, obs, results, toml, startup)?;
     let fluid_nodes = fluid.got.map_or(0, |s| s.fluid_nodes);
     let mut capsules = match membrane_link.as_mut() {
         Some(l) => {
@@ -95,39 +64,9 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     let mut centroids: Vec<Option<[f64; 3]>> =
         Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count));
     let mut clog_out = match &watch {
-        Some(w) => {
-            let d = Derived::of(scene);
-            let c = &scene.run.clog;
-            let layout = ClogLayout {
-                capsules: scene.capsules.as_ref().map_or(0, |c| c.count),
-                exit_z: d.exit_z.unwrap_or(f64::NAN),
-                opening_volume: d.opening_volume.unwrap_or(f64::NAN),
-                window: c.window,
-                blockage: c.blockage,
-                progress: c.progress,
-                watch: c.watch,
-                entrance_z: w.entrance_z().unwrap_or(f64::NAN),
-                clock: w.clock(),
-            };
-            Some(match resume {
-                Some(b) => crate::output::ClogOutput::reopen(results, b.step, &layout)?,
-                None => results.clog_output(&layout)?,
-            })
-        }
+        Some(w) => Some(open_clog_output(scene, w, resume, results)?),
         None => None,
     };
-    match (&watch, resume) {
-        (Some(_), None) => results.set_attribute("clog_state", "running")?,
-        // Interrupted undecided: the attributes say so until the resumed run decides.
-        (Some(w), Some(b)) if w.decision().is_none() => {
-            results.set_attribute("clog_state", "running")?;
-            results.set_attribute(
-                "clog_reason",
-                &format!("not decided yet: running on (resumed from step {})", b.step),
-            )?;
-        }
-        _ => {}
-    }
     let stop_when_decided = scene.run.clog.stop_when_decided && !opts.run_on;
 
     let run = &scene.run;
@@ -433,25 +372,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     }
     progress.finish();
     let wall_seconds = earlier_wall + started.elapsed().as_secs_f64();
-    fluid.send(Action::Stop, step, 0)?;
-    if let Some(m) = membrane.as_mut() {
-        m.send(Action::Stop, step, 0)?;
-    }
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        Duration::from_secs(10),
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )?;
-    let grace = Duration::from_secs(10);
-    let how = fluid.peer.finish(grace);
-    tracing::info!("{} {how}", fluid.peer.name());
-    if let Some(m) = membrane.as_mut() {
-        let how = m.peer.finish(grace);
-        tracing::info!("{} {how}", m.peer.name());
-    }
+    stop_participants(fluid, membrane, link, obs, step)?;
     if let Some(c) = &capsules {
         split.membrane = c.compute_seconds;
         split.membrane_wait = c.wait_seconds;
@@ -482,4 +403,122 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             min_gap: c.min_gap.is_finite().then_some(c.min_gap),
         }),
     })
+}
+
+/// The handshake (docs/PROTOCOL.md): waits up to `startup` for each participant's `hello` and
+/// checks it, records the participants, sends the scene and waits for `ready`. Returns
+/// `<name> <version>` of each participant.
+fn handshake<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    link: &mut FluidLink<S>,
+    obs: &ObservablesPort<S>,
+    results: &mut ResultsFile,
+    toml: &str,
+    startup: Duration,
+) -> Result<Vec<String>, RunError> {
+    fluid.expect(ParticipantState::Hello, None);
+    if let Some(m) = membrane.as_mut() {
+        m.expect(ParticipantState::Hello, None);
+    }
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        startup,
+        &|| obs.serve_late_joiners(),
+        |_| {},
+    )?;
+    let mut participants = vec![accept_hello(&mut fluid.peer, fluid.got.map(|s| s.message))?];
+    if let Some(m) = membrane.as_mut() {
+        participants.push(accept_hello(&mut m.peer, m.got.map(|s| s.message))?);
+    }
+    results.set_attribute("participants", &participants.join("; "))?;
+    link.send_scene(toml)?;
+    fluid.expect(ParticipantState::Ready, None);
+    fluid.wake()?;
+    if let Some(m) = membrane.as_mut() {
+        m.expect(ParticipantState::Ready, None);
+        m.wake()?;
+    }
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        startup,
+        &|| obs.serve_late_joiners(),
+        |_| {},
+    )?;
+    Ok(participants)
+}
+
+/// The clog datasets of results.h5 for the watch `w` (created, or for a resumed run reopened at
+/// its checkpoint's step), and the `clog_state` attributes while the run is undecided.
+fn open_clog_output(
+    scene: &Scene,
+    w: &ClogWatch,
+    resume: Option<&Bookkeeping>,
+    results: &mut ResultsFile,
+) -> Result<ClogOutput, RunError> {
+    let d = Derived::of(scene);
+    let c = &scene.run.clog;
+    let layout = ClogLayout {
+        capsules: scene.capsules.as_ref().map_or(0, |c| c.count),
+        exit_z: d.exit_z.unwrap_or(f64::NAN),
+        opening_volume: d.opening_volume.unwrap_or(f64::NAN),
+        window: c.window,
+        blockage: c.blockage,
+        progress: c.progress,
+        watch: c.watch,
+        entrance_z: w.entrance_z().unwrap_or(f64::NAN),
+        clock: w.clock(),
+    };
+    let out = match resume {
+        Some(b) => ClogOutput::reopen(results, b.step, &layout)?,
+        None => results.clog_output(&layout)?,
+    };
+    match resume {
+        None => results.set_attribute("clog_state", "running")?,
+        // Interrupted undecided: the attributes say so until the resumed run decides.
+        Some(b) if w.decision().is_none() => {
+            results.set_attribute("clog_state", "running")?;
+            results.set_attribute(
+                "clog_reason",
+                &format!("not decided yet: running on (resumed from step {})", b.step),
+            )?;
+        }
+        Some(_) => {}
+    }
+    Ok(out)
+}
+
+/// The end of a run: sends `stop` at `step`, waits up to 10 s for `stopped`, and gives each
+/// process 10 s more to exit (then kills it).
+fn stop_participants<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    link: &FluidLink<S>,
+    obs: &ObservablesPort<S>,
+    step: u64,
+) -> Result<(), RunError> {
+    fluid.send(Action::Stop, step, 0)?;
+    if let Some(m) = membrane.as_mut() {
+        m.send(Action::Stop, step, 0)?;
+    }
+    wait_both(
+        fluid,
+        membrane,
+        &link.wake_me,
+        Duration::from_secs(10),
+        &|| obs.serve_late_joiners(),
+        |_| {},
+    )?;
+    let grace = Duration::from_secs(10);
+    let how = fluid.peer.finish(grace);
+    tracing::info!("{} {how}", fluid.peer.name());
+    if let Some(m) = membrane.as_mut() {
+        let how = m.peer.finish(grace);
+        tracing::info!("{} {how}", m.peer.name());
+    }
+    Ok(())
 }
