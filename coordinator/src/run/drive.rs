@@ -19,7 +19,9 @@ use super::membrane_link::MembraneLink;
 use super::observables_port::ObservablesPort;
 use super::progress::Progress;
 use super::run_summary::{clog_summary, write_clog_attributes};
-use super::supervise::{FluidParticipant, MembraneParticipant, accept_hello, wait_both};
+use super::supervise::{
+    FluidParticipant, MembraneParticipant, accept_hello, finish_both, wait_both,
+};
 use super::{CapsuleHealth, RunError, RunOptions, RunSummary, TimeSplit};
 
 #[allow(clippy::too_many_arguments)]
@@ -94,18 +96,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         .is_some_and(|gap| gap < 0.0);
     if let Some(b) = resume {
         // Both participants load their checkpoint of step b.step.
-        fluid.send(Action::Restore, b.step, 0)?;
-        if let Some(m) = membrane.as_mut() {
-            m.send(Action::Restore, b.step, 0)?;
-        }
-        wait_both(
-            fluid,
-            membrane,
-            &link.wake_me,
-            stall,
-            &|| obs.serve_late_joiners(),
-            |_| {},
-        )?;
+        request_both(fluid, membrane, link, obs, Action::Restore, b.step, stall)?;
         if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
             let n0 = c.topology().capsules;
             if let Some(r) = l.take_roster(n0)? {
@@ -125,14 +116,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             })?
             .send(Action::Advance, 0, FLAG_SEND_CAPSULES)?;
         fluid.send(Action::Advance, 0, 0)?;
-        wait_both(
-            fluid,
-            membrane,
-            &link.wake_me,
-            stall,
-            &|| obs.serve_late_joiners(),
-            |_| {},
-        )?;
+        wait_serving(fluid, membrane, link, obs, stall)?;
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
@@ -299,18 +283,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         );
         let interrupt = interrupt::requested();
         if (run.checkpoint_interval > 0 && step % run.checkpoint_interval == 0) || interrupt {
-            fluid.send(Action::Checkpoint, step, 0)?;
-            if let Some(m) = membrane.as_mut() {
-                m.send(Action::Checkpoint, step, 0)?;
-            }
-            wait_both(
-                fluid,
-                membrane,
-                &link.wake_me,
-                stall,
-                &|| obs.serve_late_joiners(),
-                |_| {},
-            )?;
+            request_both(fluid, membrane, link, obs, Action::Checkpoint, step, stall)?;
             Bookkeeping {
                 version: bookkeeping::BOOKKEEPING_VERSION,
                 step,
@@ -421,14 +394,7 @@ fn handshake<S: iceoryx2::service::Service>(
     if let Some(m) = membrane.as_mut() {
         m.expect(ParticipantState::Hello, None);
     }
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        startup,
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )?;
+    wait_serving(fluid, membrane, link, obs, startup)?;
     let mut participants = vec![accept_hello(&mut fluid.peer, fluid.got.map(|s| s.message))?];
     if let Some(m) = membrane.as_mut() {
         participants.push(accept_hello(&mut m.peer, m.got.map(|s| s.message))?);
@@ -441,14 +407,7 @@ fn handshake<S: iceoryx2::service::Service>(
         m.expect(ParticipantState::Ready, None);
         m.wake()?;
     }
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        startup,
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )?;
+    wait_serving(fluid, membrane, link, obs, startup)?;
     Ok(participants)
 }
 
@@ -501,24 +460,53 @@ fn stop_participants<S: iceoryx2::service::Service>(
     obs: &ObservablesPort<S>,
     step: u64,
 ) -> Result<(), RunError> {
-    fluid.send(Action::Stop, step, 0)?;
-    if let Some(m) = membrane.as_mut() {
-        m.send(Action::Stop, step, 0)?;
-    }
+    let stopped_within = Duration::from_secs(10);
+    request_both(
+        fluid,
+        membrane,
+        link,
+        obs,
+        Action::Stop,
+        step,
+        stopped_within,
+    )?;
+    finish_both(fluid, membrane, Duration::from_secs(10));
+    Ok(())
+}
+
+/// Waits up to `limit` for the expected status of the fluid and (if any) the membrane, serving
+/// observers that join meanwhile.
+fn wait_serving<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    link: &FluidLink<S>,
+    obs: &ObservablesPort<S>,
+    limit: Duration,
+) -> Result<(), RunError> {
     wait_both(
         fluid,
         membrane,
         &link.wake_me,
-        Duration::from_secs(10),
+        limit,
         &|| obs.serve_late_joiners(),
         |_| {},
-    )?;
-    let grace = Duration::from_secs(10);
-    let how = fluid.peer.finish(grace);
-    tracing::info!("{} {how}", fluid.peer.name());
+    )
+}
+
+/// Sends `action` for `step` (no flags) to the fluid, then to the membrane if any, and waits up
+/// to `limit` for both to answer ([`wait_serving`]).
+fn request_both<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    link: &FluidLink<S>,
+    obs: &ObservablesPort<S>,
+    action: Action,
+    step: u64,
+    limit: Duration,
+) -> Result<(), RunError> {
+    fluid.send(action, step, 0)?;
     if let Some(m) = membrane.as_mut() {
-        let how = m.peer.finish(grace);
-        tracing::info!("{} {how}", m.peer.name());
+        m.send(action, step, 0)?;
     }
-    Ok(())
+    wait_serving(fluid, membrane, link, obs, limit)
 }

@@ -49,7 +49,16 @@ pub(super) fn shut_down<S: iceoryx2::service::Service>(
     if let Some(m) = membrane.as_mut() {
         let _ = m.send(Action::Stop, 0, 0);
     }
-    let grace = Duration::from_secs(5);
+    finish_both(fluid, membrane, Duration::from_secs(5));
+}
+
+/// Gives the fluid's process, then the membrane's, up to `grace` to exit (then kills it), and
+/// logs how each ended.
+pub(super) fn finish_both<S: iceoryx2::service::Service>(
+    fluid: &mut FluidParticipant<S>,
+    membrane: &mut Option<MembraneParticipant<S>>,
+    grace: Duration,
+) {
     let how = fluid.peer.finish(grace);
     tracing::info!("{} {how}", fluid.peer.name());
     if let Some(m) = membrane.as_mut() {
