@@ -88,8 +88,11 @@ enum Cmd {
     Run {
         /// Scene file (TOML).
         case: PathBuf,
-        /// Output directory (default: run.output of the scene, or out/<scene name>).
-        #[arg(long)]
+        /// Output directory (default: `run.output` of the scene, or `out/<scene name>`).
+        #[arg(
+            long,
+            help = "Output directory (default: run.output of the scene, or out/<scene name>)"
+        )]
         out: Option<PathBuf>,
         /// Override a scene field: --set run.steps=1000 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
