@@ -189,9 +189,9 @@ impl ProgressBy {
             } => {
                 let [lo, hi] = opening_x;
                 let across = if x < lo {
-                    format!("{:.1} beside the opening's edge x = {lo}", lo - x)
+                    format!("{:.2} beside the opening's edge x = {lo}", lo - x)
                 } else if x > hi {
-                    format!("{:.1} beside the opening's edge x = {hi}", x - hi)
+                    format!("{:.2} beside the opening's edge x = {hi}", x - hi)
                 } else {
                     "in line with the opening".into()
                 };

@@ -136,7 +136,7 @@ fn a_progress_record_names_the_capsule_that_reset_the_clock() {
     );
     let text = r.progress.unwrap().describe(w.opening_x());
     assert!(
-        text.contains("capsule 1 advanced 3.00") && text.contains("3.0 beside"),
+        text.contains("capsule 1 advanced 3.00") && text.contains("3.00 beside"),
         "{text}"
     );
     // The references were reset at 20: capsule 0's 97.5 → 99 is 1.5, no progress; capsule 2
@@ -145,6 +145,32 @@ fn a_progress_record_names_the_capsule_that_reset_the_clock() {
     assert_eq!(r.progress, Some(ProgressBy::Escape { capsule: 2 }));
     let r = w.observe(40, 12.5, &[at(8.0, 99.5), at(1.0, 97.0), None]);
     assert_eq!(r.progress, None);
+}
+
+#[test]
+fn a_capsule_just_beside_the_opening_is_not_told_zero_beside() {
+    let advance = |x: f64| ProgressBy::Advance {
+        capsule: 4,
+        from_z: 90.0,
+        to_z: 92.5,
+        x,
+    };
+    let opening = [20.5, 28.5];
+    let text = advance(20.47).describe(opening);
+    assert!(
+        text.ends_with("0.03 beside the opening's edge x = 20.5"),
+        "{text}"
+    );
+    let text = advance(28.51).describe(opening);
+    assert!(
+        text.ends_with("0.01 beside the opening's edge x = 28.5"),
+        "{text}"
+    );
+    let text = advance(24.5).describe(opening);
+    assert!(
+        text.ends_with("at x = 24.50, in line with the opening"),
+        "{text}"
+    );
 }
 
 #[test]
