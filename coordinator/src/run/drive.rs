@@ -12,9 +12,11 @@ use crate::clog::ClogWatch;
 use crate::output::{ClogLayout, ClogOutput, ResultsFile, StatusRecord};
 
 use super::bookkeeping::{self, Bookkeeping};
+use super::capsule_leg::{CapsuleLoop, LegEnd, record_capsule_leg};
 use super::capsule_recorder::CapsuleRecorder;
 use super::fluid_link::FluidLink;
 use super::interrupt;
+use super::leg::next_leg;
 use super::membrane_link::MembraneLink;
 use super::observables_port::ObservablesPort;
 use super::progress::Progress;
@@ -62,9 +64,20 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         }
         None => None,
     };
-    // Capsule centroids at the last status record, for the clog watch (one buffer, reused).
-    let mut centroids: Vec<Option<[f64; 3]>> =
-        Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count));
+    let mut capsule_loop = CapsuleLoop {
+        centroids: Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count)),
+        // An overlap before the checkpoint was already reported (and `first_overlap_step`
+        // set): a resumed run keeps that first step.
+        overlap_reported: resume
+            .and_then(|b| b.recorder)
+            .and_then(|r| r.min_gap)
+            .is_some_and(|gap| gap < 0.0),
+        decision_reported: resume.is_some_and(|b| b.decision_reported),
+        repulsion_strength: scene
+            .capsules
+            .as_ref()
+            .map_or(f64::NAN, |c| c.repulsion_strength),
+    };
     let mut clog_out = match &watch {
         Some(w) => Some(open_clog_output(scene, w, resume, results)?),
         None => None,
@@ -80,7 +93,6 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     let mut step = start_step;
     let mut compute_seconds = resume.map_or(0.0, |b| b.compute_seconds);
     let mut split = resume.map_or_else(TimeSplit::default, |b| b.split);
-    let mut decision_reported = resume.is_some_and(|b| b.decision_reported);
     let mut checkpoint_step = None;
     let mut interrupted = false;
     let mut previous: Option<StatusRecord> = None;
@@ -88,12 +100,6 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     let mut last: StatusRecord;
     let reason;
     let mut decided: Option<String> = None;
-    // An overlap before the checkpoint was already reported (and `first_overlap_step` set):
-    // a resumed run keeps that first step.
-    let mut overlap_reported = resume
-        .and_then(|b| b.recorder)
-        .and_then(|r| r.min_gap)
-        .is_some_and(|gap| gap < 0.0);
     if let Some(b) = resume {
         // Both participants load their checkpoint of step b.step.
         request_both(fluid, membrane, link, obs, Action::Restore, b.step, stall)?;
@@ -120,8 +126,8 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
         l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
         if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
-            c.centroids_into(&mut centroids);
-            let rec = w.observe(0, 0.0, &centroids);
+            c.centroids_into(&mut capsule_loop.centroids);
+            let rec = w.observe(0, 0.0, &capsule_loop.centroids);
             o.append(&rec, w.escape_steps(), w.blockages())?;
         }
         // The initial shapes, for observers.
@@ -131,32 +137,14 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         }
     }
     loop {
-        let next_status = (step / run.status_interval + 1) * run.status_interval;
-        let next_field = step
-            .checked_div(run.field_interval)
-            .map_or(u64::MAX, |k| (k + 1) * run.field_interval);
-        let next_mesh = step
-            .checked_div(run.mesh_interval)
-            .map_or(u64::MAX, |k| (k + 1) * run.mesh_interval);
-        let next_checkpoint = step
-            .checked_div(run.checkpoint_interval)
-            .map_or(u64::MAX, |k| (k + 1) * run.checkpoint_interval);
-        let target = next_status
-            .min(next_field)
-            .min(next_mesh)
-            .min(next_checkpoint)
-            .min(total);
-        let periodic_fields = run.field_interval > 0 && target % run.field_interval == 0;
-        let want_fields = periodic_fields || (target == total && run.final_fields);
-        let want_mesh =
-            (run.mesh_interval > 0 && target % run.mesh_interval == 0) || target == total;
+        let leg = next_leg(run, step);
         fluid.send(
             Action::Advance,
-            target,
-            if want_fields { FLAG_SEND_FIELDS } else { 0 },
+            leg.target,
+            if leg.want_fields { FLAG_SEND_FIELDS } else { 0 },
         )?;
         if let Some(m) = membrane.as_mut() {
-            m.send(Action::Advance, target, FLAG_SEND_CAPSULES)?;
+            m.send(Action::Advance, leg.target, FLAG_SEND_CAPSULES)?;
         }
         wait_both(
             fluid,
@@ -176,7 +164,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         split.lbm += s.compute_seconds - s.ibm_seconds;
         split.ibm += s.ibm_seconds;
         split.fluid_wait += s.wait_seconds;
-        if want_fields {
+        if leg.want_fields {
             link.take_fields(step, |dims, values| {
                 Ok(results.write_fields(step, dims, values)?)
             })?;
@@ -189,72 +177,16 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             let ms = m.got.ok_or_else(|| RunError::Missing {
                 what: "the membrane's status".into(),
             })?;
-            if ms.header.step != step {
-                return Err(RunError::Missing {
-                    what: format!(
-                        "lockstep: the fluid reached step {step}, the membrane step {}",
-                        ms.header.step
-                    ),
-                });
-            }
-            let n0 = c.topology().capsules;
-            if let Some(r) = l.take_roster(n0)? {
-                c.set_roster(r);
-            }
-            let npc = c.topology().nodes_per_capsule;
-            l.take_capsules(step, n0, npc, |x, u| c.record(step, x, u, want_mesh))?;
-            c.note_status(&ms)?;
-            if ms.min_gap < 0.0 && !overlap_reported {
-                // Nodes of two capsules, or a node and a wall, crossed: the repulsion is too
-                // weak for the load. Said once; the health series keeps every value.
-                tracing::warn!(
-                    step,
-                    min_gap = ms.min_gap,
-                    "overlap: a membrane node crossed another capsule's membrane or a wall (gap {:.3} Δx < 0) in the steps up to {step}; raise capsules.repulsion_strength (ε̄ = {:e}) — /capsules/health/min_gap has the series",
-                    ms.min_gap,
-                    scene
-                        .capsules
-                        .as_ref()
-                        .map_or(f64::NAN, |c| c.repulsion_strength)
-                );
-                results.set_attribute(crate::output::FIRST_OVERLAP_STEP, &step.to_string())?;
-                overlap_reported = true;
-            }
-            health = format!(
-                "  ΔV/V₀ ≤ {:.1e}  gap ≥ {:.2}",
-                ms.max_volume_drift, ms.min_gap
-            );
-            if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
-                let was_decided = w.decision().is_some();
-                c.centroids_into(&mut centroids);
-                let rec = w.observe(step, s.flow_rate, &centroids);
-                o.append(&rec, w.escape_steps(), w.blockages())?;
-                if let (Some(by), Some(b)) = (rec.progress, w.blockages().last())
-                    && b.end_step == Some(step)
-                {
-                    tracing::info!(
-                        step,
-                        "the blockage since step {} ended after {:.2} t_c: {}",
-                        b.start_step,
-                        b.flow_throughs,
-                        by.describe(w.opening_x())
-                    );
-                }
-                health = format!(
-                    "  N = {}/{n0}  τ = {:.2} t_c (still {:.2})  {}{health}",
-                    rec.escapees,
-                    rec.flow_throughs,
-                    rec.since_progress,
-                    w.state().name()
-                );
-                if let (false, Some(d)) = (was_decided || decision_reported, w.decision()) {
-                    tracing::info!(step, state = d.state.name(), "{}", d.reason);
-                    write_clog_attributes(results, w)?;
-                    decision_reported = true;
-                    if stop_when_decided {
-                        decided = Some(d.reason.clone());
-                    }
-                }
+            let end = LegEnd {
+                step,
+                flow_rate: s.flow_rate,
+                want_mesh: leg.want_mesh,
+            };
+            let clog = watch.as_mut().zip(clog_out.as_mut());
+            let outcome = record_capsule_leg(&mut capsule_loop, c, l, &ms, end, clog, results)?;
+            health = outcome.progress_text;
+            if stop_when_decided {
+                decided = outcome.decided;
             }
         }
         let record = StatusRecord {
@@ -290,7 +222,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
                 run_id: format!("{run_id:016x}"),
                 scene: toml.to_owned(),
                 watch: watch.clone(),
-                decision_reported,
+                decision_reported: capsule_loop.decision_reported,
                 split: TimeSplit {
                     membrane: capsules.as_ref().map_or(0.0, |c| c.compute_seconds),
                     membrane_wait: capsules.as_ref().map_or(0.0, |c| c.wait_seconds),

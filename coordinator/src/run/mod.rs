@@ -5,6 +5,7 @@
 //! hello → scene → ready → (advance to step n → \[fields\] → advanced)* → stop → stopped.
 
 mod bookkeeping;
+mod capsule_leg;
 mod capsule_recorder;
 mod core_sharing;
 mod drive;
@@ -13,6 +14,7 @@ mod fluid_link;
 pub mod interrupt;
 mod late_clearing;
 mod launch;
+mod leg;
 mod membrane_link;
 mod observables_port;
 mod options;
