@@ -13,7 +13,7 @@ use super::membrane_link::MembraneLink;
 use super::run_summary::write_clog_attributes;
 
 /// What the loop remembers about the capsules from one leg to the next.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub(super) struct CapsuleLoop {
     /// Capsule centroids at the last record, for the clog watch (one buffer, reused).
     pub centroids: Vec<Option<[f64; 3]>>,
@@ -38,7 +38,7 @@ pub(super) struct LegEnd {
 }
 
 /// What the capsules' part of a leg found.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub(super) struct CapsuleLegOutcome {
     /// Escapees, clock, state and health for the progress line (starts with two spaces).
     pub progress_text: String,
