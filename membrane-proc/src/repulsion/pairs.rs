@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use super::walls::wrap_coordinate;
+use super::walls::wrapped_position;
 use super::workspace::{EMPTY, GridAxis, MIXED, Overlap, max_cells};
 use super::{Contact, ContactSink, Repulsion, RepulsionStats, RepulsionWorkspace, Walls, finite};
 
@@ -163,14 +163,10 @@ pub(super) fn add_pair_repulsion(
             });
             if near {
                 ws.candidates.push(k as u32);
+                let q = wrapped_position(walls, p);
                 for a in 0..3 {
-                    let x = if walls.periodic[a] {
-                        wrap_coordinate(p[a], size[a])
-                    } else {
-                        p[a]
-                    };
-                    lo[a] = lo[a].min(x);
-                    hi[a] = hi[a].max(x);
+                    lo[a] = lo[a].min(q[a]);
+                    hi[a] = hi[a].max(q[a]);
                 }
             }
         }
@@ -235,16 +231,12 @@ pub(super) fn add_pair_repulsion(
     ws.cell_start.resize(cells + 1, 0);
     ws.candidate_cell.clear();
     for &k in &ws.candidates {
-        let p = &positions[k as usize];
-        let mut idx = [0usize; 3];
-        for a in 0..3 {
-            let x = if walls.periodic[a] {
-                wrap_coordinate(p[a], size[a])
-            } else {
-                p[a]
-            };
-            idx[a] = grid[a].index(x);
-        }
+        let q = wrapped_position(walls, &positions[k as usize]);
+        let idx = [
+            grid[0].index(q[0]),
+            grid[1].index(q[1]),
+            grid[2].index(q[2]),
+        ];
         let c = (idx[2] * ny + idx[1]) * nx + idx[0];
         ws.candidate_cell.push(c as u32);
         ws.cell_start[c + 1] += 1;
@@ -268,14 +260,7 @@ pub(super) fn add_pair_repulsion(
     for (&k, &c) in ws.candidates.iter().zip(&ws.candidate_cell) {
         let slot = ws.cell_start[c as usize] as usize;
         ws.cell_start[c as usize] += 1;
-        let p = &positions[k as usize];
-        let mut q = [p.x, p.y, p.z];
-        for a in 0..3 {
-            if walls.periodic[a] {
-                q[a] = wrap_coordinate(q[a], size[a]);
-            }
-        }
-        ws.sorted_pos[slot] = q;
+        ws.sorted_pos[slot] = wrapped_position(walls, &positions[k as usize]);
         ws.sorted_node[slot] = k;
         ws.sorted_cell[slot] = c;
         let capsule = k / nodes_per_capsule as u32;

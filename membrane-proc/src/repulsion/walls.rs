@@ -310,6 +310,19 @@ fn min_image(d: f64, l: f64) -> f64 {
     }
 }
 
+/// The image of position x (lattice units, Δx) inside the periodic box: each periodic axis a
+/// wrapped into [0, L_a] by [`wrap_coordinate`], the other axes as they are.
+#[inline(always)]
+pub(super) fn wrapped_position(walls: &Walls, x: &Vector3<f64>) -> [f64; 3] {
+    let mut q = [x.x, x.y, x.z];
+    for (a, q) in q.iter_mut().enumerate() {
+        if walls.periodic[a] {
+            *q = wrap_coordinate(*q, walls.size[a]);
+        }
+    }
+    q
+}
+
 /// A coordinate wrapped into [0, l] (l itself only through rounding) without a libm call for
 /// −l ≤ x < 2l.
 #[inline]
