@@ -94,3 +94,44 @@ fn concurrent_runs_are_isolated() {
     assert_eq!(results[0].1, 3);
     assert_eq!(results[1].1, 3);
 }
+
+/// `run.steady_tolerance`: a pure-fluid run stops at the first record whose flow rate changed
+/// by less than the tolerance per step (relative to Q) since the previous record, long before
+/// its step limit, and writes the final fields of that step.
+#[test]
+fn a_pure_fluid_run_stops_once_the_flow_is_steady() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = small_duct(8, 6, 4, 20_000, 20);
+    let tol = 1e-8;
+    scene.run.steady_tolerance = Some(tol);
+    let opts = RunOptions {
+        out_dir: dir.path().to_path_buf(),
+        in_process: true,
+        threads: 1,
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let summary = run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"));
+    assert!(summary.reason.starts_with("steady"), "{}", summary.reason);
+    // The duct's slowest viscous mode decays with time constant 1/(νπ²(1/W² + 1/H²)) ≈ 23 steps
+    // (ν = 0.1, W = 8, H = 6): steady to 1e-8 per step after ≈ 380 steps, far from the limit.
+    assert!(summary.steps < 2_000, "stopped at {}", summary.steps);
+    let series = read_timeseries(&summary.results).unwrap();
+    assert_eq!(series.last().map(|r| r.step), Some(summary.steps));
+    let change = |a: &coordinator::output::StatusRecord, b: &coordinator::output::StatusRecord| {
+        (b.flow_rate - a.flow_rate).abs() / (b.flow_rate.abs() * (b.step - a.step) as f64)
+    };
+    let n = series.len();
+    assert!(n >= 3, "{n} records");
+    assert!(change(&series[n - 2], &series[n - 1]) < tol);
+    for w in series[..n - 1].windows(2) {
+        assert!(
+            change(&w[0], &w[1]) >= tol,
+            "already steady at step {} but ran on",
+            w[1].step
+        );
+    }
+    let file = coordinator::output::open_for_reading(&summary.results).unwrap();
+    let fields = format!("fields/step_{:010}/velocity", summary.steps);
+    assert!(file.dataset(&fields).is_ok(), "no {fields}");
+}

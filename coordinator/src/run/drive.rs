@@ -21,6 +21,7 @@ use super::membrane_link::MembraneLink;
 use super::observables_port::ObservablesPort;
 use super::progress::Progress;
 use super::run_summary::{clog_summary, write_clog_attributes};
+use super::steady_flow::relative_change_per_step;
 use super::supervise::{
     FluidParticipant, MembraneParticipant, accept_hello, finish_both, wait_both,
 };
@@ -253,25 +254,22 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             break;
         }
         if let (Some(tol), Some(p)) = (run.steady_tolerance, previous)
-            && record.step > p.step
             && capsules.is_none()
+            && let Some(change) = relative_change_per_step(&p, &record)
+            && change < tol
         {
-            let change = (record.flow_rate - p.flow_rate).abs()
-                / (record.flow_rate.abs().max(1e-300) * (record.step - p.step) as f64);
-            if change < tol {
-                reason = format!(
-                    "steady: relative change of Q per step {change:.2e} < {tol:.1e} at step {step}"
-                );
-                if run.final_fields && fields_at != Some(step) {
-                    // Zero further steps: the participant re-publishes the fields of this step.
-                    fluid.send(Action::Advance, step, FLAG_SEND_FIELDS)?;
-                    wait_both(fluid, &mut None, &link.wake_me, stall, &|| {}, |_| {})?;
-                    link.take_fields(step, |dims, values| {
-                        Ok(results.write_fields(step, dims, values)?)
-                    })?;
-                }
-                break;
+            reason = format!(
+                "steady: relative change of Q per step {change:.2e} < {tol:.1e} at step {step}"
+            );
+            if run.final_fields && fields_at != Some(step) {
+                // Zero further steps: the participant re-publishes the fields of this step.
+                fluid.send(Action::Advance, step, FLAG_SEND_FIELDS)?;
+                wait_both(fluid, &mut None, &link.wake_me, stall, &|| {}, |_| {})?;
+                link.take_fields(step, |dims, values| {
+                    Ok(results.write_fields(step, dims, values)?)
+                })?;
             }
+            break;
         }
         previous = Some(record);
     }

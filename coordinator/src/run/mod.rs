@@ -23,6 +23,7 @@ pub mod peer;
 mod progress;
 mod run_summary;
 mod status_port;
+mod steady_flow;
 mod summary_file;
 mod supervise;
 
