@@ -9,7 +9,6 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -18,9 +17,10 @@ use protocol::checkpoint::{CheckpointError, ROLE_FLUID};
 use protocol::messages::{
     Action, Command, FIELD_COMPONENTS, FLAG_SEND_FIELDS, FieldHeader, FluidStatus, Header,
     MessageKind, NodeError, NodeHeader, ParticipantState, Vec3, as_triples, as_triples_mut,
-    encode_message,
 };
-use protocol::participant::{CheckpointTarget, Liveness, SceneWaitError, receive_scene};
+use protocol::participant::{
+    CheckpointTarget, ControlError, ControlLink, Liveness, SceneWaitError, receive_scene,
+};
 use protocol::scene::{Scene, parse_scene};
 use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, FluidServices, ServiceError, Side, make_node,
@@ -79,6 +79,18 @@ pub enum ParticipantError {
     Coordinator(String),
 }
 
+impl From<ControlError> for ParticipantError {
+    fn from(e: ControlError) -> Self {
+        match e {
+            ControlError::Service(e) => ParticipantError::Service(e),
+            ControlError::Command(source) => ParticipantError::Header {
+                what: "command",
+                source,
+            },
+        }
+    }
+}
+
 impl From<SceneWaitError> for ParticipantError {
     fn from(e: SceneWaitError) -> Self {
         match e {
@@ -104,68 +116,8 @@ fn io<E: std::fmt::Debug>(
     }
 }
 
-struct Link<S: iceoryx2::service::Service> {
-    run_id: u64,
-    status: Publisher<S, FluidStatus, ()>,
-    notifier: Notifier<S>,
-    listener: Listener<S>,
-    commands: Subscriber<S, Command, ()>,
-    liveness: Liveness,
-}
-
-impl<S: iceoryx2::service::Service> Link<S> {
-    fn send(
-        &self,
-        state: ParticipantState,
-        fill: impl FnOnce(&mut FluidStatus),
-    ) -> Result<(), ParticipantError> {
-        let mut s = FluidStatus {
-            state: state as u32,
-            ..FluidStatus::default()
-        };
-        fill(&mut s);
-        let step = s.header.step;
-        s.header = Header::new(MessageKind::FluidStatus, self.run_id, step);
-        self.status
-            .send_copy(s)
-            .map_err(io("fluid/status", "send"))?;
-        self.notifier
-            .notify()
-            .map_err(io("coordinator/wake", "notify"))?;
-        Ok(())
-    }
-
-    /// Blocks until woken or `timeout` passes.
-    fn wait(&self, timeout: Duration) -> Result<(), ParticipantError> {
-        protocol::participant::wait_for_wake(&self.listener, timeout)
-            .map_err(io("fluid/wake", "wait"))?;
-        Ok(())
-    }
-
-    /// The next command, header-checked.
-    fn command(&self) -> Result<Option<Command>, ParticipantError> {
-        let Some(sample) = self
-            .commands
-            .receive()
-            .map_err(io("fluid/command", "receive"))?
-        else {
-            return Ok(None);
-        };
-        let cmd = *sample.payload();
-        drop(sample);
-        cmd.header
-            .check(MessageKind::Command, self.run_id)
-            .map_err(|source| ParticipantError::Header {
-                what: "command",
-                source,
-            })?;
-        Ok(Some(cmd))
-    }
-
-    fn alive(&self) -> Result<(), ParticipantError> {
-        self.liveness.check().map_err(ParticipantError::Coordinator)
-    }
-}
+/// The participant's control channel: FluidStatus out, commands in.
+type Link<S> = ControlLink<S, FluidStatus>;
 
 /// Runs the fluid participant until the coordinator says stop (Ok) or something fails (Err,
 /// after a `Failed` status has been sent where possible).
@@ -174,59 +126,39 @@ pub fn run_participant<S: iceoryx2::service::Service>(
 ) -> Result<(), ParticipantError> {
     let node = make_node::<S>(&format!("clogsim-fluid-{:016x}", opts.run_id))?;
     let services = FluidServices::<S>::new(&node, opts.run_id, Side::Open)?;
-    let link = Link {
-        run_id: opts.run_id,
-        status: services
-            .status
-            .publisher_builder()
-            .create()
-            .map_err(io("fluid/status", "create publisher"))?,
-        notifier: services
-            .coordinator_wake
-            .notifier_builder()
-            .default_event_id(EventId::new(EVENT_MESSAGE))
-            .create()
-            .map_err(io("coordinator/wake", "create notifier"))?,
-        listener: services
-            .fluid_wake
-            .listener_builder()
-            .create()
-            .map_err(io("fluid/wake", "create listener"))?,
-        commands: services
-            .command
-            .subscriber_builder()
-            .create()
-            .map_err(io("fluid/command", "create subscriber"))?,
-        liveness: Liveness {
+    let link = Link::<S>::open(
+        opts.run_id,
+        &services.status,
+        &services.command,
+        &services.fluid_wake,
+        &services.coordinator_wake,
+        Liveness {
             coordinator_pid: opts.coordinator_pid,
             cancel: opts.cancel.clone(),
         },
-    };
+    )?;
     let scene_sub = services
         .scene
         .subscriber_builder()
         .create()
         .map_err(io("scene", "create subscriber"))?;
     // The message of `hello` names the participant and its version (recorded in the results).
-    link.send(ParticipantState::Hello, |s| {
-        s.message = encode_message(
-            &protocol::hello::Hello::ours("fluid-proc", env!("CARGO_PKG_VERSION")).to_string(),
-        );
-    })?;
+    link.hello("fluid-proc", env!("CARGO_PKG_VERSION"))?;
     let scene_text = receive_scene(
         &scene_sub,
-        &link.listener,
+        link.listener(),
         opts.run_id,
         opts.startup_timeout,
-        &link.liveness,
+        link.liveness(),
     )?;
     let result = serve(opts, &node, &services, &link, &scene_text);
     if let Err(e) = &result {
         // Best effort: tell the coordinator why before exiting.
-        let text = e.to_string();
-        let _ = link.send(ParticipantState::Failed, |s| {
-            s.message = encode_message(&text)
-        });
+        let step = match e {
+            ParticipantError::Nodes { step, .. } => *step,
+            _ => 0,
+        };
+        link.report_failure(step, &e.to_string());
     }
     result
 }
@@ -402,7 +334,7 @@ fn serve<S: iceoryx2::service::Service>(
                 s.wait_seconds = times.wait;
             })?;
         }
-        link.alive()?;
+        link.alive().map_err(ParticipantError::Coordinator)?;
     }
 }
 
@@ -430,7 +362,7 @@ fn advance_alone<S: iceoryx2::service::Service>(
                 s.header.step = step;
                 s.sequence = cmd.sequence;
             })?;
-            link.alive()?;
+            link.alive().map_err(ParticipantError::Coordinator)?;
         }
     }
     Ok(BatchTimes {
@@ -498,7 +430,7 @@ fn advance_coupled<S: iceoryx2::service::Service>(
                     s.header.step = step;
                     s.sequence = cmd.sequence;
                 })?;
-                link.alive()?;
+                link.alive().map_err(ParticipantError::Coordinator)?;
             }
             link.wait(Duration::from_millis(100))?;
         };

@@ -9,7 +9,6 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -18,9 +17,11 @@ use nalgebra::Vector3;
 use protocol::checkpoint::{CheckpointError, ROLE_MEMBRANE};
 use protocol::messages::{
     Action, Command, FLAG_SEND_CAPSULES, Header, MembraneStatus, MessageKind, NodeError,
-    NodeHeader, ParticipantState, RosterHeader, TopologyHeader, Vec3, as_triples, encode_message,
+    NodeHeader, ParticipantState, RosterHeader, TopologyHeader, Vec3, as_triples,
 };
-use protocol::participant::{CheckpointTarget, Liveness, SceneWaitError, receive_scene};
+use protocol::participant::{
+    CheckpointTarget, ControlError, ControlLink, Liveness, SceneWaitError, receive_scene,
+};
 use protocol::scene::{Derived, Scene, parse_scene};
 use protocol::services::{
     EVENT_MESSAGE, ExchangeServices, MembraneServices, ServiceError, Side, make_node,
@@ -87,6 +88,18 @@ pub enum ParticipantError {
     Coordinator(String),
 }
 
+impl From<ControlError> for ParticipantError {
+    fn from(e: ControlError) -> Self {
+        match e {
+            ControlError::Service(e) => ParticipantError::Service(e),
+            ControlError::Command(source) => ParticipantError::Header {
+                what: "command",
+                source,
+            },
+        }
+    }
+}
+
 impl From<SceneWaitError> for ParticipantError {
     fn from(e: SceneWaitError) -> Self {
         match e {
@@ -112,66 +125,8 @@ fn io<E: std::fmt::Debug>(
     }
 }
 
-struct Link<S: iceoryx2::service::Service> {
-    run_id: u64,
-    status: Publisher<S, MembraneStatus, ()>,
-    notifier: Notifier<S>,
-    listener: Listener<S>,
-    commands: Subscriber<S, Command, ()>,
-    liveness: Liveness,
-}
-
-impl<S: iceoryx2::service::Service> Link<S> {
-    fn send(
-        &self,
-        state: ParticipantState,
-        fill: impl FnOnce(&mut MembraneStatus),
-    ) -> Result<(), ParticipantError> {
-        let mut s = MembraneStatus {
-            state: state as u32,
-            ..MembraneStatus::default()
-        };
-        fill(&mut s);
-        let step = s.header.step;
-        s.header = Header::new(MessageKind::MembraneStatus, self.run_id, step);
-        self.status
-            .send_copy(s)
-            .map_err(io("membrane/status", "send"))?;
-        self.notifier
-            .notify()
-            .map_err(io("coordinator/wake", "notify"))?;
-        Ok(())
-    }
-
-    fn wait(&self, timeout: Duration) -> Result<(), ParticipantError> {
-        protocol::participant::wait_for_wake(&self.listener, timeout)
-            .map_err(io("membrane/wake", "wait"))?;
-        Ok(())
-    }
-
-    fn command(&self) -> Result<Option<Command>, ParticipantError> {
-        let Some(sample) = self
-            .commands
-            .receive()
-            .map_err(io("membrane/command", "receive"))?
-        else {
-            return Ok(None);
-        };
-        let cmd = *sample.payload();
-        drop(sample);
-        cmd.header
-            .check(MessageKind::Command, self.run_id)
-            .map_err(|source| ParticipantError::Header {
-                what: "command",
-                source,
-            })?;
-        Ok(Some(cmd))
-    }
-
-    fn alive(&self) -> Result<(), ParticipantError> {
-        self.liveness.check().map_err(ParticipantError::Coordinator)
-    }
-}
+/// The participant's control channel: MembraneStatus out, commands in.
+type Link<S> = ControlLink<S, MembraneStatus>;
 
 /// Runs the membrane participant until the coordinator says stop (Ok) or something fails (Err,
 /// after a `Failed` status has been sent where possible).
@@ -180,64 +135,40 @@ pub fn run_participant<S: iceoryx2::service::Service>(
 ) -> Result<(), ParticipantError> {
     let node = make_node::<S>(&format!("clogsim-membrane-{:016x}", opts.run_id))?;
     let services = MembraneServices::<S>::new(&node, opts.run_id, Side::Open)?;
-    let link = Link {
-        run_id: opts.run_id,
-        status: services
-            .status
-            .publisher_builder()
-            .create()
-            .map_err(io("membrane/status", "create publisher"))?,
-        notifier: services
-            .coordinator_wake
-            .notifier_builder()
-            .default_event_id(EventId::new(EVENT_MESSAGE))
-            .create()
-            .map_err(io("coordinator/wake", "create notifier"))?,
-        listener: services
-            .membrane_wake
-            .listener_builder()
-            .create()
-            .map_err(io("membrane/wake", "create listener"))?,
-        commands: services
-            .command
-            .subscriber_builder()
-            .create()
-            .map_err(io("membrane/command", "create subscriber"))?,
-        liveness: Liveness {
+    let link = Link::<S>::open(
+        opts.run_id,
+        &services.status,
+        &services.command,
+        &services.membrane_wake,
+        &services.coordinator_wake,
+        Liveness {
             coordinator_pid: opts.coordinator_pid,
             cancel: opts.cancel.clone(),
         },
-    };
+    )?;
     let scene_sub = services
         .scene
         .subscriber_builder()
         .create()
         .map_err(io("scene", "create subscriber"))?;
     // The message of `hello` names the participant and its version (recorded in the results).
-    link.send(ParticipantState::Hello, |s| {
-        s.message = encode_message(
-            &protocol::hello::Hello::ours("membrane-proc", env!("CARGO_PKG_VERSION")).to_string(),
-        );
-    })?;
+    link.hello("membrane-proc", env!("CARGO_PKG_VERSION"))?;
     let scene_text = receive_scene(
         &scene_sub,
-        &link.listener,
+        link.listener(),
         opts.run_id,
         opts.startup_timeout,
-        &link.liveness,
+        link.liveness(),
     )?;
     let result = serve(opts, &node, &services, &link, &scene_text);
     if let Err(e) = &result {
-        let text = e.to_string();
+        // Best effort: tell the coordinator why before exiting.
         let step = match e {
             ParticipantError::Unhealthy { step, .. }
             | ParticipantError::Velocities { step, .. } => *step,
             _ => 0,
         };
-        let _ = link.send(ParticipantState::Failed, |s| {
-            s.header.step = step;
-            s.message = encode_message(&text)
-        });
+        link.report_failure(step, &e.to_string());
     }
     result
 }
@@ -500,7 +431,7 @@ fn serve<S: iceoryx2::service::Service>(
                 s.wait_seconds = figures.wait;
             })?;
         }
-        link.alive()?;
+        link.alive().map_err(ParticipantError::Coordinator)?;
     }
 }
 
@@ -718,7 +649,7 @@ fn advance<S: iceoryx2::service::Service>(
                     s.header.step = step;
                     s.sequence = cmd.sequence;
                 })?;
-                link.alive()?;
+                link.alive().map_err(ParticipantError::Coordinator)?;
             }
             link.wait(Duration::from_millis(100))?;
         };

@@ -1,5 +1,10 @@
-//! Pieces every participant's loop needs: noticing that the coordinator is gone, and waiting
-//! for the scene of the handshake (blocking on a wake-up event, never spinning).
+//! Pieces every participant's loop needs: its control channel to the coordinator
+//! ([`ControlLink`]), noticing that the coordinator is gone, and waiting for the scene of the
+//! handshake (blocking on a wake-up event, never spinning).
+
+mod control_link;
+
+pub use control_link::{ControlError, ControlLink, ParticipantStatus};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
