@@ -237,42 +237,72 @@ macro_rules! pubsub {
     }};
 }
 
+/// The scene service (coordinator → participants and observers): the scene text with a
+/// [`Header`] of kind `Scene`, kept as history 1 for late subscribers. The fluid's side creates it,
+/// the membrane's and the observers' open it, with this one configuration.
+fn scene_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    side: Side,
+    n: String,
+) -> Result<PubSub<S, [u8], Header>, ServiceError> {
+    Ok(pubsub!(
+        node,
+        side,
+        n,
+        |b: iceoryx2::service::builder::Builder<S>| b
+            .publish_subscribe::<[u8]>()
+            .user_header::<Header>()
+            .max_publishers(1)
+            .max_subscribers(8)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+    ))
+}
+
+/// A participant's command service (coordinator → participant): one publisher, a buffer of 8.
+fn command_service<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    side: Side,
+    n: String,
+) -> Result<PubSub<S, Command, ()>, ServiceError> {
+    Ok(pubsub!(
+        node,
+        side,
+        n,
+        |b: iceoryx2::service::builder::Builder<S>| b
+            .publish_subscribe::<Command>()
+            .max_publishers(1)
+            .max_subscribers(2)
+            .subscriber_max_buffer_size(8)
+    ))
+}
+
+/// A participant's status service (participant → coordinator and observers) carrying `St`
+/// ([`FluidStatus`] or [`MembraneStatus`]): one publisher, a buffer of 32.
+fn status_service<S: iceoryx2::service::Service, St: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<S>,
+    side: Side,
+    n: String,
+) -> Result<PubSub<S, St, ()>, ServiceError> {
+    Ok(pubsub!(
+        node,
+        side,
+        n,
+        |b: iceoryx2::service::builder::Builder<S>| b
+            .publish_subscribe::<St>()
+            .max_publishers(1)
+            .max_subscribers(4)
+            .subscriber_max_buffer_size(32)
+    ))
+}
+
 impl<S: iceoryx2::service::Service> FluidServices<S> {
     /// Creates or opens the fluid services of run `run_id` on `node`.
     pub fn new(node: &Node<S>, run_id: u64, side: Side) -> Result<FluidServices<S>, ServiceError> {
         let names = ServiceNames::new(run_id);
-        let scene = pubsub!(
-            node,
-            side,
-            names.scene(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<[u8]>()
-                .user_header::<Header>()
-                .max_publishers(1)
-                .max_subscribers(8)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-        );
-        let command = pubsub!(
-            node,
-            side,
-            names.fluid_command(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<Command>()
-                .max_publishers(1)
-                .max_subscribers(2)
-                .subscriber_max_buffer_size(8)
-        );
-        let status = pubsub!(
-            node,
-            side,
-            names.fluid_status(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<FluidStatus>()
-                .max_publishers(1)
-                .max_subscribers(4)
-                .subscriber_max_buffer_size(32)
-        );
+        let scene = scene_service(node, side, names.scene())?;
+        let command = command_service(node, side, names.fluid_command())?;
+        let status = status_service::<S, FluidStatus>(node, side, names.fluid_status())?;
         let fields = pubsub!(
             node,
             side,
@@ -351,38 +381,9 @@ impl<S: iceoryx2::service::Service> MembraneServices<S> {
         side: Side,
     ) -> Result<MembraneServices<S>, ServiceError> {
         let names = ServiceNames::new(run_id);
-        let scene = pubsub!(
-            node,
-            Side::Open,
-            names.scene(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<[u8]>()
-                .user_header::<Header>()
-                .max_publishers(1)
-                .max_subscribers(8)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-        );
-        let command = pubsub!(
-            node,
-            side,
-            names.membrane_command(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<Command>()
-                .max_publishers(1)
-                .max_subscribers(2)
-                .subscriber_max_buffer_size(8)
-        );
-        let status = pubsub!(
-            node,
-            side,
-            names.membrane_status(),
-            |b: iceoryx2::service::builder::Builder<S>| b
-                .publish_subscribe::<MembraneStatus>()
-                .max_publishers(1)
-                .max_subscribers(4)
-                .subscriber_max_buffer_size(32)
-        );
+        let scene = scene_service(node, Side::Open, names.scene())?;
+        let command = command_service(node, side, names.membrane_command())?;
+        let status = status_service::<S, MembraneStatus>(node, side, names.membrane_status())?;
         let capsules = pubsub!(
             node,
             side,
