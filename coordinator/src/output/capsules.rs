@@ -2,14 +2,14 @@
 //!
 //! The layout is described on [`CapsuleOutput`].
 
-use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use hdf5::{Dataset, File, Group};
 use membrane_proc::observables::CapsuleObservables;
 
+use super::append::append_element;
 use super::results_file::{H5_NAME, SERIES_CHUNK, all_datasets, write_str_attr};
+use super::xdmf::write_sidecar;
 use super::{OutputError, ResultsFile};
 
 /// File name of the capsule XDMF sidecar, next to `results.h5`.
@@ -427,7 +427,7 @@ impl CapsuleOutput {
             &self.meshes,
             &self.mesh_capsules,
         );
-        write_atomically(&self.xmf_path, &text)
+        write_sidecar(&self.xmf_path, &text)
     }
 
     /// Writes the node positions of all capsules at lattice step `step` and time `time`
@@ -578,10 +578,10 @@ impl CapsuleOutput {
                         // T = f64: the rows are an N × 3 view, not N elements of type [f64; 3].
                         .write_slice::<_, f64, _, _>(self.row3.as_slice(), (s, .., ..))
                 })
-                .map_err(OutputError::hdf5(
-                    path,
-                    &format!("appending to /capsules/series/{name}"),
-                ))?;
+                // The message only on failure: a record allocates nothing.
+                .map_err(|e| {
+                    OutputError::hdf5(path, &format!("appending to /capsules/series/{name}"))(e)
+                })?;
         }
         for (ds, (name, get)) in sets.scalars.iter().zip(SCALAR_SERIES) {
             for (slot, o) in self.row1.iter_mut().zip(observables) {
@@ -589,25 +589,13 @@ impl CapsuleOutput {
             }
             ds.resize((s + 1, self.count))
                 .and_then(|()| ds.as_writer().write_slice(self.row1.as_slice(), (s, ..)))
-                .map_err(OutputError::hdf5(
-                    path,
-                    &format!("appending to /capsules/series/{name}"),
-                ))?;
+                // The message only on failure: a record allocates nothing.
+                .map_err(|e| {
+                    OutputError::hdf5(path, &format!("appending to /capsules/series/{name}"))(e)
+                })?;
         }
-        append1(
-            &sets.time,
-            path,
-            "appending to /capsules/series/time",
-            s,
-            time,
-        )?;
-        append1(
-            &sets.step,
-            path,
-            "appending to /capsules/series/step",
-            s,
-            step,
-        )?;
+        append_element(&sets.time, path, ("/capsules/series", "time"), s, time)?;
+        append_element(&sets.step, path, ("/capsules/series", "step"), s, step)?;
         self.records = s + 1;
         self.flush()
     }
@@ -765,19 +753,6 @@ fn scalar_attr<T: hdf5::H5Type>(
         ))
 }
 
-/// Grows the 1-D dataset `ds` from `n` to `n + 1` elements and stores `value` at index `n`.
-fn append1<T: hdf5::H5Type>(
-    ds: &Dataset,
-    path: &Path,
-    what: &str,
-    n: usize,
-    value: T,
-) -> Result<(), OutputError> {
-    ds.resize(n + 1)
-        .and_then(|()| ds.as_writer().write_slice(&[value][..], n..n + 1))
-        .map_err(OutputError::hdf5(path, what))
-}
-
 /// The XDMF 3 document for the capsule `meshes` ((step, time) pairs, holding
 /// `mesh_capsules[i]` of the `count` capsules) stored in `h5_name`: a temporal collection of
 /// uniform grids of M·`triangles` triangles over M·`nodes` nodes each.
@@ -837,35 +812,6 @@ fn xdmf_text(
     }
     s.push_str("    </Grid>\n  </Domain>\n</Xdmf>\n");
     s
-}
-
-/// Writes `text` to `path` through a temporary file in the same directory that is synced and
-/// renamed over `path`: a crash leaves the old file or the new one, never a partial one.
-fn write_atomically(path: &Path, text: &str) -> Result<(), OutputError> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| OutputError::invalid(path, "XDMF sidecar path has no file name"))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let written = fs::File::create(&tmp)
-        .and_then(|mut f| {
-            f.write_all(text.as_bytes())?;
-            f.sync_all()
-        })
-        .map_err(OutputError::io(&tmp, "writing the temporary XDMF sidecar"))
-        .and_then(|()| {
-            fs::rename(&tmp, path).map_err(OutputError::io(
-                path,
-                "renaming the XDMF sidecar into place",
-            ))
-        });
-    if written.is_err() {
-        // Best effort: the error being returned matters more than a stray temporary file.
-        let _ = fs::remove_file(&tmp);
-    }
-    written
 }
 
 /// `text` with the XML special characters replaced by entities.

@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 use hdf5::{Dataset, File, Group};
 use protocol::scene::{ClogClock, ClogWatched};
 
+use super::append::append_element;
 use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK, all_datasets, write_str_attr};
 use crate::clog::{Blockage, ClogRecord};
 
@@ -248,8 +249,8 @@ impl ClogOutput {
         ];
         for ((ds, (name, _)), value) in self.series.iter().zip(SERIES).zip(values) {
             match value {
-                Value::F64(v) => append_row(ds, path, name, n, v)?,
-                Value::U64(v) => append_row(ds, path, name, n, v)?,
+                Value::F64(v) => append_element(ds, path, ("/clogging", name), n, v)?,
+                Value::U64(v) => append_element(ds, path, ("/clogging", name), n, v)?,
             }
         }
         self.rows = n + 1;
@@ -321,20 +322,4 @@ impl ClogOutput {
             .flush()
             .map_err(OutputError::hdf5(&self.path, "flushing"))
     }
-}
-
-/// Grows the 1-D dataset `/clogging/<name>` from `n` to `n + 1` rows and stores `value` last.
-fn append_row<T: hdf5::H5Type>(
-    ds: &Dataset,
-    path: &std::path::Path,
-    name: &str,
-    n: usize,
-    value: T,
-) -> Result<(), OutputError> {
-    ds.resize(n + 1)
-        .and_then(|()| ds.as_writer().write_slice(&[value][..], n..n + 1))
-        .map_err(OutputError::hdf5(
-            path,
-            &format!("appending to /clogging/{name}"),
-        ))
 }

@@ -17,6 +17,7 @@ use std::path::PathBuf;
 use hdf5::{Dataset, File};
 use protocol::messages::MembraneStatus;
 
+use super::append::append_element;
 use super::results_file::{OutputError, ResultsFile, SERIES_CHUNK};
 
 /// The f64 columns, in file order.
@@ -115,24 +116,15 @@ impl HealthOutput {
             s.max_displacement,
         ];
         for ((ds, name), v) in self.columns.iter().zip(COLUMNS).zip(values) {
-            ds.resize(n + 1)
-                .and_then(|()| ds.as_writer().write_slice(&[v][..], n..n + 1))
-                .map_err(OutputError::hdf5(
-                    &self.path,
-                    &format!("appending to /capsules/health/{name}"),
-                ))?;
+            append_element(ds, &self.path, ("/capsules/health", name), n, v)?;
         }
-        self.step
-            .resize(n + 1)
-            .and_then(|()| {
-                self.step
-                    .as_writer()
-                    .write_slice(&[s.header.step][..], n..n + 1)
-            })
-            .map_err(OutputError::hdf5(
-                &self.path,
-                "appending to /capsules/health/step",
-            ))?;
+        append_element(
+            &self.step,
+            &self.path,
+            ("/capsules/health", "step"),
+            n,
+            s.header.step,
+        )?;
         self.rows = n + 1;
         self.file
             .flush()

@@ -1,6 +1,7 @@
 //! Output files: results.h5 and its XDMF sidecars (results.xmf for the fluid, capsules.xmf for
 //! the capsules).
 
+mod append;
 mod capsules;
 mod clogging;
 mod health;

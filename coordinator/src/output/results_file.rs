@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use hdf5::types::VarLenUnicode;
 use hdf5::{Dataset, File, Group, Location};
 
+use super::append::append_element;
 use super::open_file::{open_for_reading, open_for_writing};
 use super::xdmf::write_xdmf;
 
@@ -288,26 +289,26 @@ impl ResultsFile {
         let n = self.records;
         let path = &self.path;
         let s = &self.series;
-        append(&s.step, path, "appending to /timeseries/step", n, r.step)?;
-        append(&s.mass, path, "appending to /timeseries/mass", n, r.mass)?;
-        append(
+        append_element(&s.step, path, ("/timeseries", "step"), n, r.step)?;
+        append_element(&s.mass, path, ("/timeseries", "mass"), n, r.mass)?;
+        append_element(
             &s.max_speed,
             path,
-            "appending to /timeseries/max_speed",
+            ("/timeseries", "max_speed"),
             n,
             r.max_speed,
         )?;
-        append(
+        append_element(
             &s.flow_rate,
             path,
-            "appending to /timeseries/flow_rate",
+            ("/timeseries", "flow_rate"),
             n,
             r.flow_rate,
         )?;
-        append(
+        append_element(
             &s.wall_seconds,
             path,
-            "appending to /timeseries/wall_seconds",
+            ("/timeseries", "wall_seconds"),
             n,
             r.wall_seconds,
         )?;
@@ -486,19 +487,6 @@ fn new_series<T: hdf5::H5Type>(
             path,
             &format!("creating /timeseries/{name}"),
         ))
-}
-
-/// Grows the 1-D dataset `ds` from `n` to `n + 1` elements and stores `value` at index `n`.
-fn append<T: hdf5::H5Type>(
-    ds: &Dataset,
-    path: &Path,
-    what: &str,
-    n: usize,
-    value: T,
-) -> Result<(), OutputError> {
-    ds.resize(n + 1)
-        .and_then(|()| ds.as_writer().write_slice(&[value][..], n..n + 1))
-        .map_err(OutputError::hdf5(path, what))
 }
 
 /// Writes the scalar variable-length UTF-8 string attribute `name` = `value` on `loc`, replacing

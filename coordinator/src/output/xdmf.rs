@@ -27,7 +27,13 @@ pub fn write_xdmf(
     dims: [usize; 3],
     snapshots: &[u64],
 ) -> Result<(), OutputError> {
-    let text = xdmf_text(h5_name, dims, snapshots);
+    write_sidecar(path, &xdmf_text(h5_name, dims, snapshots))
+}
+
+/// Writes the XDMF document `text` to `path` through a temporary file in the same directory,
+/// synced and then renamed over `path`: a crash leaves the old sidecar or the new one, never a
+/// partial one (the fields' `results.xmf` and the meshes' `capsules.xmf`).
+pub(super) fn write_sidecar(path: &Path, text: &str) -> Result<(), OutputError> {
     let tmp = temp_path(path)?;
     let written = fs::File::create(&tmp)
         .and_then(|mut f| {
