@@ -5,8 +5,6 @@
 //! → interpolate u(t) at X(t) → send u. Generic over the iceoryx2 service type, so the same loop
 //! runs as a process (`ipc::Service`) or as a thread of the coordinator (`local::Service`).
 
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::notifier::Notifier;
@@ -19,7 +17,7 @@ use protocol::messages::{
     MessageKind, NodeError, NodeHeader, ParticipantState, Vec3, as_triples, as_triples_mut,
 };
 use protocol::participant::{
-    CheckpointTarget, ControlError, ControlLink, Liveness, SceneWaitError, receive_scene,
+    CheckpointTarget, ControlError, ControlLink, SceneWaitError, receive_scene,
 };
 use protocol::scene::{Scene, parse_scene};
 use protocol::services::{
@@ -31,20 +29,8 @@ use crate::force_field::ForceField;
 use crate::ibm::{IbmGrid, IbmWeights, clear_spread, interpolate, spread};
 use crate::solver::FluidSolver;
 
-/// How the participant is run.
-#[derive(Debug, Clone)]
-pub struct ParticipantOptions {
-    /// Run id to join.
-    pub run_id: u64,
-    /// Compute threads (0 = all cores).
-    pub threads: usize,
-    /// Exit when this process (the coordinator) is gone.
-    pub coordinator_pid: Option<u32>,
-    /// Give up if no scene arrives within this time.
-    pub startup_timeout: Duration,
-    /// Set by an in-process coordinator to stop the participant.
-    pub cancel: Option<Arc<AtomicBool>>,
-}
+/// How the participant is run (the same for every participant).
+pub use protocol::participant::ParticipantOptions;
 
 /// Why the participant stopped abnormally.
 #[derive(Debug, thiserror::Error)]
@@ -132,10 +118,7 @@ pub fn run_participant<S: iceoryx2::service::Service>(
         &services.command,
         &services.fluid_wake,
         &services.coordinator_wake,
-        Liveness {
-            coordinator_pid: opts.coordinator_pid,
-            cancel: opts.cancel.clone(),
-        },
+        opts.liveness(),
     )?;
     let scene_sub = services
         .scene

@@ -10,3 +10,4 @@ pub mod observables;
 pub mod participant;
 pub mod scene;
 pub mod services;
+pub mod status_message;

@@ -4,7 +4,7 @@
 
 mod control_link;
 
-pub use control_link::{ControlError, ControlLink, ParticipantStatus};
+pub use control_link::{ControlError, ControlLink};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,6 +14,33 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 
 use crate::messages::{Header, HeaderError, MessageKind};
+
+/// How a participant is run: which run it joins, its threads, and how it notices that the
+/// coordinator is gone (the command line of a participant process, or what an in-process
+/// coordinator passes to a participant thread).
+#[derive(Debug, Clone)]
+pub struct ParticipantOptions {
+    /// Run id to join (`--run-id`, 16 hex digits).
+    pub run_id: u64,
+    /// Compute threads (0 = all cores; `--threads`).
+    pub threads: usize,
+    /// Exit when this process (the coordinator) is gone (`--coordinator-pid`).
+    pub coordinator_pid: Option<u32>,
+    /// Give up if no scene arrives within this time.
+    pub startup_timeout: Duration,
+    /// Set by an in-process coordinator to stop the participant.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl ParticipantOptions {
+    /// How this participant notices that its coordinator is gone.
+    pub fn liveness(&self) -> Liveness {
+        Liveness {
+            coordinator_pid: self.coordinator_pid,
+            cancel: self.cancel.clone(),
+        }
+    }
+}
 
 /// How a participant notices that its coordinator is gone.
 #[derive(Debug, Clone, Default)]

@@ -9,10 +9,11 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use protocol::messages::{Action, Command, Header, MessageKind, ParticipantState};
 use protocol::services::ServiceError;
+use protocol::status_message::StatusMessage;
 
 use super::RunError;
 use super::peer::Peer;
-use super::status_port::{Report, StatusMessage, StatusPort};
+use super::status_port::{Report, StatusPort};
 
 /// How long one blocking wait lasts before the participants' liveness is checked again.
 const POLL: Duration = Duration::from_millis(100);

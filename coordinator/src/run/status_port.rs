@@ -4,61 +4,12 @@
 use std::time::Instant;
 
 use iceoryx2::port::subscriber::Subscriber;
-use protocol::messages::{
-    FluidStatus, Header, MembraneStatus, MessageKind, ParticipantState, decode_message,
-};
+use protocol::messages::ParticipantState;
 use protocol::services::ServiceError;
+use protocol::status_message::StatusMessage;
 
 use super::RunError;
 use super::peer::Peer;
-
-/// What every status message has.
-pub trait StatusMessage:
-    Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static
-{
-    /// The kind its header must carry.
-    const KIND: MessageKind;
-    /// The header.
-    fn header(&self) -> &Header;
-    /// The participant state (raw).
-    fn state(&self) -> u32;
-    /// The command answered.
-    fn sequence(&self) -> u64;
-    /// The error text.
-    fn message(&self) -> String;
-}
-
-impl StatusMessage for FluidStatus {
-    const KIND: MessageKind = MessageKind::FluidStatus;
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn state(&self) -> u32 {
-        self.state
-    }
-    fn sequence(&self) -> u64 {
-        self.sequence
-    }
-    fn message(&self) -> String {
-        decode_message(&self.message)
-    }
-}
-
-impl StatusMessage for MembraneStatus {
-    const KIND: MessageKind = MessageKind::MembraneStatus;
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn state(&self) -> u32 {
-        self.state
-    }
-    fn sequence(&self) -> u64 {
-        self.sequence
-    }
-    fn message(&self) -> String {
-        decode_message(&self.message)
-    }
-}
 
 /// One received report.
 pub enum Report<M> {

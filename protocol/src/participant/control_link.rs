@@ -1,7 +1,8 @@
 //! A participant's control channel to the coordinator (docs/PROTOCOL.md, "Services"): its
 //! status publisher and the coordinator's wake-up notifier (status out), its own wake-up listener
 //! and the command subscriber (commands in), and how it notices that the coordinator is gone.
-//! The same for every participant; only the status message differs ([`ParticipantStatus`]).
+//! The same for every participant; only the status message differs
+//! ([`StatusMessage`]).
 
 use std::fmt::Debug;
 use std::time::Duration;
@@ -14,54 +15,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use super::{Liveness, wait_for_wake};
-use crate::messages::{
-    Command, FluidStatus, Header, HeaderError, MembraneStatus, MessageKind, ParticipantState,
-    encode_message,
-};
+use crate::messages::{Command, Header, HeaderError, MessageKind, ParticipantState};
 use crate::services::{EVENT_MESSAGE, ServiceError};
-
-/// A status message a participant publishes to the coordinator: [`FluidStatus`] or
-/// [`MembraneStatus`] (a participant of another kind would add its own).
-pub trait ParticipantStatus: Debug + Copy + Default + ZeroCopySend + 'static {
-    /// The kind its header carries.
-    const KIND: MessageKind;
-    /// The role in service names and messages: `fluid`, `membrane`.
-    const ROLE: &'static str;
-    /// The header, whose `step` a status fills in (the rest is set on sending).
-    fn header_mut(&mut self) -> &mut Header;
-    /// Sets the [`ParticipantState`] the status reports.
-    fn set_state(&mut self, state: ParticipantState);
-    /// Sets the text of the status (`hello`'s name and version, `failed`'s reason).
-    fn set_message(&mut self, text: &str);
-}
-
-impl ParticipantStatus for FluidStatus {
-    const KIND: MessageKind = MessageKind::FluidStatus;
-    const ROLE: &'static str = "fluid";
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn set_state(&mut self, state: ParticipantState) {
-        self.state = state as u32;
-    }
-    fn set_message(&mut self, text: &str) {
-        self.message = encode_message(text);
-    }
-}
-
-impl ParticipantStatus for MembraneStatus {
-    const KIND: MessageKind = MessageKind::MembraneStatus;
-    const ROLE: &'static str = "membrane";
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn set_state(&mut self, state: ParticipantState) {
-        self.state = state as u32;
-    }
-    fn set_message(&mut self, text: &str) {
-        self.message = encode_message(text);
-    }
-}
+use crate::status_message::StatusMessage;
 
 /// Why the control channel failed.
 #[derive(Debug, thiserror::Error)]
@@ -75,7 +31,7 @@ pub enum ControlError {
 }
 
 /// The control channel of a participant whose status message is `St`.
-pub struct ControlLink<S: iceoryx2::service::Service, St: ParticipantStatus> {
+pub struct ControlLink<S: iceoryx2::service::Service, St: StatusMessage> {
     run_id: u64,
     status: Publisher<S, St, ()>,
     notifier: Notifier<S>,
@@ -93,7 +49,7 @@ fn port_error<E: Debug>(service: String, action: &'static str) -> impl Fn(E) -> 
     }
 }
 
-impl<S: iceoryx2::service::Service, St: ParticipantStatus> ControlLink<S, St> {
+impl<S: iceoryx2::service::Service, St: StatusMessage> ControlLink<S, St> {
     /// Opens the four ports on the run's services: a publisher on `status`, a subscriber on
     /// `command`, a listener on the participant's own wake-up event `own_wake`, and a notifier
     /// (event id [`EVENT_MESSAGE`]) on `coordinator_wake`.
