@@ -114,12 +114,18 @@ pub fn receive_scene<S: iceoryx2::service::Service>(
 
 /// Blocks on `listener` until a wake-up or `timeout`; a signal that interrupts the wait (EINTR,
 /// e.g. Ctrl-C handled by the coordinator) counts as a spurious wake-up, not an error — every
-/// caller re-checks its state after waiting.
+/// caller re-checks its state after waiting. A zero `timeout` only collects the wake-ups that
+/// are there and returns (iceoryx2 0.10's `timed_wait` with a zero timeout never returns).
 pub fn wait_for_wake<S: iceoryx2::service::Service>(
     listener: &iceoryx2::port::listener::Listener<S>,
     timeout: std::time::Duration,
 ) -> Result<(), iceoryx2::port::listener::ListenerWaitError> {
-    match listener.timed_wait(|_| {}, timeout) {
+    let waited = if timeout.is_zero() {
+        listener.try_wait(|_| {})
+    } else {
+        listener.timed_wait(|_| {}, timeout)
+    };
+    match waited {
         Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
         Err(e) => Err(e),
     }

@@ -40,10 +40,16 @@ pub struct ControlLink<S: iceoryx2::service::Service, St: StatusMessage> {
     liveness: Liveness,
 }
 
-/// The iceoryx2 error `e` of `action` on the service `<role>/<what>` as a [`ServiceError`].
-fn port_error<E: Debug>(service: String, action: &'static str) -> impl Fn(E) -> ServiceError {
+/// The iceoryx2 error of `action` on the service `<role>/<port>` (`role` = `None`: the
+/// coordinator's) as a [`ServiceError`]. Nothing is allocated unless the call failed: `send`,
+/// `wait` and `command` run every time step.
+fn port_error<E: Debug>(
+    role: Option<&'static str>,
+    port: &'static str,
+    action: &'static str,
+) -> impl FnOnce(E) -> ServiceError {
     move |e| ServiceError::Iceoryx {
-        service: service.clone(),
+        service: format!("{}/{port}", role.unwrap_or("coordinator")),
         action,
         detail: format!("{e:?}"),
     }
@@ -64,23 +70,26 @@ impl<S: iceoryx2::service::Service, St: StatusMessage> ControlLink<S, St> {
         let role = St::ROLE;
         Ok(ControlLink {
             run_id,
-            status: status
-                .publisher_builder()
-                .create()
-                .map_err(port_error(format!("{role}/status"), "create publisher"))?,
+            status: status.publisher_builder().create().map_err(port_error(
+                Some(role),
+                "status",
+                "create publisher",
+            ))?,
             notifier: coordinator_wake
                 .notifier_builder()
                 .default_event_id(EventId::new(EVENT_MESSAGE))
                 .create()
-                .map_err(port_error("coordinator/wake".into(), "create notifier"))?,
-            listener: own_wake
-                .listener_builder()
-                .create()
-                .map_err(port_error(format!("{role}/wake"), "create listener"))?,
-            commands: command
-                .subscriber_builder()
-                .create()
-                .map_err(port_error(format!("{role}/command"), "create subscriber"))?,
+                .map_err(port_error(None, "wake", "create notifier"))?,
+            listener: own_wake.listener_builder().create().map_err(port_error(
+                Some(role),
+                "wake",
+                "create listener",
+            ))?,
+            commands: command.subscriber_builder().create().map_err(port_error(
+                Some(role),
+                "command",
+                "create subscriber",
+            ))?,
             liveness,
         })
     }
@@ -99,10 +108,10 @@ impl<S: iceoryx2::service::Service, St: StatusMessage> ControlLink<S, St> {
         *s.header_mut() = Header::new(St::KIND, self.run_id, step);
         self.status
             .send_copy(s)
-            .map_err(port_error(format!("{}/status", St::ROLE), "send"))?;
+            .map_err(port_error(Some(St::ROLE), "status", "send"))?;
         self.notifier
             .notify()
-            .map_err(port_error("coordinator/wake".into(), "notify"))?;
+            .map_err(port_error(None, "wake", "notify"))?;
         Ok(())
     }
 
@@ -124,16 +133,15 @@ impl<S: iceoryx2::service::Service, St: StatusMessage> ControlLink<S, St> {
 
     /// Blocks until woken or `timeout` passes (an interrupting signal counts as a wake-up).
     pub fn wait(&self, timeout: Duration) -> Result<(), ServiceError> {
-        wait_for_wake(&self.listener, timeout)
-            .map_err(port_error(format!("{}/wake", St::ROLE), "wait"))
+        wait_for_wake(&self.listener, timeout).map_err(port_error(Some(St::ROLE), "wake", "wait"))
     }
 
     /// The next command of this run, header-checked; `None` when none is waiting.
     pub fn command(&self) -> Result<Option<Command>, ControlError> {
-        let Some(sample) = self
-            .commands
-            .receive()
-            .map_err(port_error(format!("{}/command", St::ROLE), "receive"))?
+        let Some(sample) =
+            self.commands
+                .receive()
+                .map_err(port_error(Some(St::ROLE), "command", "receive"))?
         else {
             return Ok(None);
         };
