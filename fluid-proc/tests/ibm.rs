@@ -8,43 +8,14 @@
 use fluid_proc::ibm::{
     IbmGrid, IbmWeights, clear_spread, interpolate, interpolate_serial, spread, spread_serial,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use protocol::allocation_count::{CountingAllocator, watch_this_thread};
 use std::f64::consts::PI;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Counts the allocations of the threads that set [`WATCHED`] (the measured pool's workers),
-/// not those of the test harness, which formats and reports other tests meanwhile.
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    /// Whether this thread's allocations are counted in [`ALLOCATIONS`].
-    static WATCHED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count_if_watched() {
-    if WATCHED.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_if_watched();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_if_watched();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
+/// Counts allocations; the no-allocation test reads those of the measured pool's workers
+/// (`watch_this_thread`), not those of the test harness, which formats and reports other tests
+/// meanwhile.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static COUNTER: CountingAllocator = CountingAllocator::new();
 
 /// xorshift64* in [0, 1).
 struct Rng(u64);
@@ -532,7 +503,7 @@ fn steady_state_step_does_not_allocate() {
         .expect("pool");
     // Every worker thread has started (a starting worker allocates its job queue once) and
     // counts its allocations from now on.
-    pool.broadcast(|_| WATCHED.with(|w| w.set(true)));
+    pool.broadcast(|_| watch_this_thread());
     pool.install(|| {
         let mut w = IbmWeights::new(pos.len());
         let step = |w: &mut IbmWeights, f: &mut [Vec<f64>; 3], out: &mut [[f64; 3]]| {
@@ -542,11 +513,11 @@ fn steady_state_step_does_not_allocate() {
             interpolate(&g, w, &u[0], &u[1], &u[2], out);
         };
         step(&mut w, &mut f, &mut out); // sizes the slab table
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = COUNTER.watched();
         for _ in 0..20 {
             step(&mut w, &mut f, &mut out);
         }
-        let after = ALLOCATIONS.load(Ordering::Relaxed);
+        let after = COUNTER.watched();
         assert_eq!(after - before, 0, "allocations during steady-state steps");
     });
 }

@@ -1,30 +1,11 @@
 //! The time loop allocates nothing: a counting global allocator watches 200 steps (in batches,
 //! with moments at the end of each) on a lattice with walls, a block and periodic edges, on 2 threads.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use fluid_proc::{FluidSolver, Lattice, Relaxation};
-
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use protocol::allocation_count::CountingAllocator;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static COUNTER: CountingAllocator = CountingAllocator::new();
 
 #[test]
 fn stepping_does_not_allocate() {
@@ -47,12 +28,12 @@ fn stepping_does_not_allocate() {
     .unwrap();
     // Warm-up: the pool's threads start and settle.
     solver.advance_by(20);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = COUNTER.total();
     for _ in 0..10 {
         solver.advance_by(20);
     }
     let status = solver.status().unwrap();
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = COUNTER.total();
     // Our code allocates nothing per step. rayon's work-stealing deques (crossbeam) may
     // reallocate their buffer when a worker's queue shrinks or grows under contention; on this
     // 2-core machine with other load that was seen 2–3 times in 200 steps in 2 of 60 runs, and

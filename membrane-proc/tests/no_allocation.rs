@@ -2,24 +2,11 @@
 //! membrane forces of the paper's 38 capsules on 2 threads, without and with contact friction
 //! (alone in this test binary, so that no other test's allocations are counted).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use membrane_proc::CapsuleSet;
+use protocol::allocation_count::CountingAllocator;
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static COUNTER: CountingAllocator = CountingAllocator::new();
 
 fn paper_scene(count: usize) -> protocol::scene::Scene {
     protocol::scene::paper_scene(count, 2.25, 0.01, 1, 10).unwrap()
@@ -36,11 +23,11 @@ fn force_evaluations_allocate_nothing() {
     deform(&mut set);
     let counted = set.in_pool(|s| {
         s.compute_forces().unwrap();
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = COUNTER.total();
         for _ in 0..20 {
             s.compute_forces().unwrap();
         }
-        ALLOCATIONS.load(Ordering::Relaxed) - before
+        COUNTER.total() - before
     });
     assert_eq!(counted, 0, "{counted} allocations in 20 force evaluations");
 
@@ -55,7 +42,7 @@ fn force_evaluations_allocate_nothing() {
     let npc = set.nodes_per_capsule;
     let counted = set.in_pool(|s| {
         s.compute_forces().unwrap();
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let before = COUNTER.total();
         let mut slid = 0;
         for _ in 0..20 {
             let summary = s.compute_forces().unwrap();
@@ -67,7 +54,7 @@ fn force_evaluations_allocate_nothing() {
             }
         }
         assert!(slid > 0, "friction contacts were evaluated");
-        ALLOCATIONS.load(Ordering::Relaxed) - before
+        COUNTER.total() - before
     });
     assert_eq!(
         counted, 0,

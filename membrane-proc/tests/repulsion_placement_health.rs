@@ -1,9 +1,6 @@
 //! Repulsion (cutoff, formula, Newton's third law, cell list against brute force, walls),
 //! placement (reproducible, no overlap, gaps, overcrowding) and health checks.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use membrane_proc::health::{HealthLimits, HealthProblem, check_capsule};
 use membrane_proc::icosphere;
 use membrane_proc::placement::{
@@ -13,36 +10,17 @@ use membrane_proc::repulsion::{
     Repulsion, RepulsionStats, RepulsionWorkspace, Walls, add_repulsion, add_repulsion_brute_force,
 };
 use nalgebra::Vector3;
+use protocol::allocation_count::{self, CountingAllocator};
 use protocol::scene::{Scene, parse_scene};
 
 // ---------------------------------------------------------------------------------------------
-// A per-thread allocation counter (tests run on several threads).
-
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+// A per-thread allocation count (tests run on several threads).
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static COUNTER: CountingAllocator = CountingAllocator::new();
 
 fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
+    allocation_count::this_thread()
 }
 
 // ---------------------------------------------------------------------------------------------

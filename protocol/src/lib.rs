@@ -1,6 +1,7 @@
 //! The clogsim contract: the scene format every participant reads, and the services and
 //! message layouts through which participants and the coordinator talk.
 
+pub mod allocation_count;
 pub mod checkpoint;
 pub mod discovery;
 pub mod duct;

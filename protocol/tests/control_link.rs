@@ -4,31 +4,19 @@
 //! (a counting global allocator; alone in this test binary with its one test, so that nothing
 //! else is counted).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
+use protocol::allocation_count::CountingAllocator;
 use protocol::messages::{Action, Command, FluidStatus, Header, MessageKind, ParticipantState};
 use protocol::participant::{ControlError, ControlLink, Liveness};
 use protocol::services::{FluidServices, Side, make_node};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static COUNTER: CountingAllocator = CountingAllocator::new();
 
 fn allocations() -> usize {
-    ALLOCATIONS.load(Ordering::Relaxed)
+    COUNTER.total()
 }
 
 fn command(run_id: u64, sequence: u64) -> Command {
