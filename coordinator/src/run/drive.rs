@@ -2,9 +2,9 @@
 //! status (and capsules, fields, meshes) → records, clog watch, checkpoints, until the run is
 //! decided, interrupted, steady or at its step limit; then the participants are stopped.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use protocol::messages::{Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS, ParticipantState};
+use protocol::messages::{Action, FLAG_SEND_CAPSULES, FLAG_SEND_FIELDS};
 use protocol::observables::RunPhase;
 use protocol::scene::{Derived, Scene};
 
@@ -14,18 +14,16 @@ use crate::output::{ClogLayout, ClogOutput, ResultsFile, StatusRecord};
 use super::bookkeeping::{self, Bookkeeping};
 use super::capsule_leg::{CapsuleLoop, LegEnd, record_capsule_leg};
 use super::capsule_recorder::CapsuleRecorder;
-use super::fluid_link::FluidLink;
 use super::interrupt;
 use super::leg::next_leg;
 use super::membrane_link::MembraneLink;
-use super::observables_port::ObservablesPort;
+use super::participant_set::ParticipantSet;
 use super::progress::Progress;
 use super::run_summary::{clog_summary, write_clog_attributes};
 use super::steady_flow::relative_change_per_step;
-use super::supervise::{
-    FluidParticipant, MembraneParticipant, accept_hello, finish_both, wait_both,
-};
-use super::{CapsuleHealth, RunError, RunOptions, RunSummary, TimeSplit};
+use super::supervise::wait_both;
+use super::time_spent::TimeSpent;
+use super::{CapsuleHealth, RunError, RunOptions, RunSummary};
 
 #[allow(clippy::too_many_arguments)]
 pub(super) fn drive<S: iceoryx2::service::Service>(
@@ -34,15 +32,12 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     toml: &str,
     resume: Option<&Bookkeeping>,
     results: &mut ResultsFile,
-    link: &mut FluidLink<S>,
-    fluid: &mut FluidParticipant<S>,
+    mut peers: ParticipantSet<'_, S>,
     membrane_link: &mut Option<MembraneLink<S>>,
-    membrane: &mut Option<MembraneParticipant<S>>,
-    obs: &mut ObservablesPort<S>,
     // The clog criterion, restored for a resumed run (`None`: the scene has none).
     mut watch: Option<ClogWatch>,
 ) -> Result<RunSummary, RunError> {
-    let run_id = link.run_id();
+    let run_id = peers.link.run_id();
     let stall = Duration::from_secs_f64(scene.run.stall_timeout_s);
     // A participant started by hand may take a while (someone types its command line).
     let startup = if opts.attach.is_empty() {
@@ -50,35 +45,13 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     } else {
         opts.attach_timeout
     };
-    let participants = handshake(fluid, membrane, link, obs, results, toml, startup)?;
-    let fluid_nodes = fluid.got.map_or(0, |s| s.fluid_nodes);
+    let participants = peers.handshake(results, toml, startup)?;
+    let fluid_nodes = peers.fluid.got.map_or(0, |s| s.fluid_nodes);
     let mut capsules = match membrane_link.as_mut() {
-        Some(l) => {
-            let mut c =
-                CapsuleRecorder::new(l.take_topology()?, scene, results, resume.map(|b| b.step))?;
-            let n0 = c.topology().capsules;
-            let roster = l.take_roster(n0)?.ok_or_else(|| RunError::Missing {
-                what: "the membrane's capsule roster (membrane/roster, sent before `ready`)".into(),
-            })?;
-            c.set_roster(roster);
-            Some(c)
-        }
+        Some(l) => Some(open_capsule_recorder(scene, l, results, resume)?),
         None => None,
     };
-    let mut capsule_loop = CapsuleLoop {
-        centroids: Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count)),
-        // An overlap before the checkpoint was already reported (and `first_overlap_step`
-        // set): a resumed run keeps that first step.
-        overlap_reported: resume
-            .and_then(|b| b.recorder)
-            .and_then(|r| r.min_gap)
-            .is_some_and(|gap| gap < 0.0),
-        decision_reported: resume.is_some_and(|b| b.decision_reported),
-        repulsion_strength: scene
-            .capsules
-            .as_ref()
-            .map_or(f64::NAN, |c| c.repulsion_strength),
-    };
+    let mut capsule_loop = new_capsule_loop(scene, resume);
     let mut clog_out = match &watch {
         Some(w) => Some(open_clog_output(scene, w, resume, results)?),
         None => None,
@@ -87,13 +60,9 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
 
     let run = &scene.run;
     let total = run.steps;
-    let start_step = resume.map_or(0, |b| b.step);
-    let mut progress = Progress::new(start_step, total, opts.quiet);
-    let started = Instant::now();
-    let earlier_wall = resume.map_or(0.0, |b| b.wall_seconds);
-    let mut step = start_step;
-    let mut compute_seconds = resume.map_or(0.0, |b| b.compute_seconds);
-    let mut split = resume.map_or_else(TimeSplit::default, |b| b.split);
+    let mut step = resume.map_or(0, |b| b.step);
+    let mut progress = Progress::new(step, total, opts.quiet);
+    let mut spent = TimeSpent::starting(resume);
     let mut checkpoint_step = None;
     let mut interrupted = false;
     let mut previous: Option<StatusRecord> = None;
@@ -102,79 +71,55 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     let reason;
     let mut decided: Option<String> = None;
     if let Some(b) = resume {
-        // Both participants load their checkpoint of step b.step.
-        request_both(fluid, membrane, link, obs, Action::Restore, b.step, stall)?;
-        if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
-            let n0 = c.topology().capsules;
-            if let Some(r) = l.take_roster(n0)? {
-                c.set_roster(r);
-            }
-            if let Some(t) = &b.recorder {
-                c.set_totals(t);
-            }
-        }
-        tracing::info!(step = b.step, "resumed from the checkpoint");
+        restore(
+            &mut peers,
+            b,
+            capsules.as_mut(),
+            membrane_link.as_mut(),
+            stall,
+        )?;
     } else if let (Some(c), Some(l)) = (capsules.as_mut(), membrane_link.as_mut()) {
-        // The initial shapes: ask for a snapshot of step 0 (an advance to the current step).
-        membrane
-            .as_mut()
-            .ok_or_else(|| RunError::Missing {
-                what: "the membrane participant".into(),
-            })?
-            .send(Action::Advance, 0, FLAG_SEND_CAPSULES)?;
-        fluid.send(Action::Advance, 0, 0)?;
-        wait_serving(fluid, membrane, link, obs, stall)?;
-        let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
-        l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
-        if let (Some(w), Some(o)) = (watch.as_mut(), clog_out.as_mut()) {
-            c.centroids_into(&mut capsule_loop.centroids);
-            let rec = w.observe(0, 0.0, &capsule_loop.centroids);
-            o.append(&rec, w.escape_steps(), w.blockages())?;
-        }
-        // The initial shapes, for observers.
-        obs.set_rows(c.observables());
-        if obs.due(0) {
-            obs.publish(0, RunPhase::Running)?;
-        }
+        let clog = watch.as_mut().zip(clog_out.as_mut());
+        record_initial_shapes(&mut peers, c, l, clog, &mut capsule_loop, stall)?;
     }
     loop {
         let leg = next_leg(run, step);
-        fluid.send(
+        peers.fluid.send(
             Action::Advance,
             leg.target,
             if leg.want_fields { FLAG_SEND_FIELDS } else { 0 },
         )?;
-        if let Some(m) = membrane.as_mut() {
+        if let Some(m) = peers.membrane.as_mut() {
             m.send(Action::Advance, leg.target, FLAG_SEND_CAPSULES)?;
         }
+        let obs = &*peers.obs;
         wait_both(
-            fluid,
-            membrane,
-            &link.wake_me,
+            peers.fluid,
+            peers.membrane,
+            &peers.link.wake_me,
             stall,
             &|| obs.serve_late_joiners(),
             |hb| {
                 progress.heartbeat(hb);
             },
         )?;
-        let s = fluid.got.ok_or_else(|| RunError::Missing {
+        let s = peers.fluid.got.ok_or_else(|| RunError::Missing {
             what: "the fluid's status".into(),
         })?;
         step = s.header.step;
-        compute_seconds += s.compute_seconds;
-        split.lbm += s.compute_seconds - s.ibm_seconds;
-        split.ibm += s.ibm_seconds;
-        split.fluid_wait += s.wait_seconds;
+        spent.add_fluid_leg(&s);
         if leg.want_fields {
-            link.take_fields(step, |dims, values| {
+            peers.link.take_fields(step, |dims, values| {
                 Ok(results.write_fields(step, dims, values)?)
             })?;
             fields_at = Some(step);
         }
         let mut health = String::new();
-        if let (Some(c), Some(l), Some(m)) =
-            (capsules.as_mut(), membrane_link.as_mut(), membrane.as_ref())
-        {
+        if let (Some(c), Some(l), Some(m)) = (
+            capsules.as_mut(),
+            membrane_link.as_mut(),
+            peers.membrane.as_ref(),
+        ) {
             let ms = m.got.ok_or_else(|| RunError::Missing {
                 what: "the membrane's status".into(),
             })?;
@@ -195,15 +140,15 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             mass: s.mass,
             max_speed: s.max_speed,
             flow_rate: s.flow_rate,
-            wall_seconds: earlier_wall + started.elapsed().as_secs_f64(),
+            wall_seconds: spent.wall_seconds(),
         };
         results.append_status(&record)?;
         last = record;
         // Every record updates the observables (so that the final sample describes the last
         // step); a sample goes out at the observables interval.
-        obs.record(
+        peers.obs.record(
             &record,
-            membrane.as_ref().and_then(|m| m.got),
+            peers.membrane.as_ref().and_then(|m| m.got),
             watch.as_ref(),
             capsules.as_ref().map(|c| c.observables()),
         )?;
@@ -216,7 +161,7 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         );
         let interrupt = interrupt::requested();
         if (run.checkpoint_interval > 0 && step % run.checkpoint_interval == 0) || interrupt {
-            request_both(fluid, membrane, link, obs, Action::Checkpoint, step, stall)?;
+            peers.request_both(Action::Checkpoint, step, stall)?;
             Bookkeeping {
                 version: bookkeeping::BOOKKEEPING_VERSION,
                 step,
@@ -224,13 +169,9 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
                 scene: toml.to_owned(),
                 watch: watch.clone(),
                 decision_reported: capsule_loop.decision_reported,
-                split: TimeSplit {
-                    membrane: capsules.as_ref().map_or(0.0, |c| c.compute_seconds),
-                    membrane_wait: capsules.as_ref().map_or(0.0, |c| c.wait_seconds),
-                    ..split
-                },
-                compute_seconds,
-                wall_seconds: earlier_wall + started.elapsed().as_secs_f64(),
+                split: spent.split(capsules.as_ref()),
+                compute_seconds: spent.compute_seconds,
+                wall_seconds: spent.wall_seconds(),
                 recorder: capsules.as_ref().map(|c| c.totals()),
             }
             .write(&opts.out_dir)?;
@@ -253,33 +194,21 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
             reason = format!("step limit {total} reached");
             break;
         }
-        if let (Some(tol), Some(p)) = (run.steady_tolerance, previous)
+        if let Some(tol) = run.steady_tolerance
             && capsules.is_none()
-            && let Some(change) = relative_change_per_step(&p, &record)
-            && change < tol
+            && let Some(why) = steady(tol, previous.as_ref(), &record)
         {
-            reason = format!(
-                "steady: relative change of Q per step {change:.2e} < {tol:.1e} at step {step}"
-            );
+            reason = why;
             if run.final_fields && fields_at != Some(step) {
-                // Zero further steps: the participant re-publishes the fields of this step.
-                fluid.send(Action::Advance, step, FLAG_SEND_FIELDS)?;
-                wait_both(fluid, &mut None, &link.wake_me, stall, &|| {}, |_| {})?;
-                link.take_fields(step, |dims, values| {
-                    Ok(results.write_fields(step, dims, values)?)
-                })?;
+                peers.write_fields_again(results, step, stall)?;
             }
             break;
         }
         previous = Some(record);
     }
     progress.finish();
-    let wall_seconds = earlier_wall + started.elapsed().as_secs_f64();
-    stop_participants(fluid, membrane, link, obs, step)?;
-    if let Some(c) = &capsules {
-        split.membrane = c.compute_seconds;
-        split.membrane_wait = c.wait_seconds;
-    }
+    let wall_seconds = spent.wall_seconds();
+    peers.stop(step)?;
     let clog = match &watch {
         Some(w) => {
             write_clog_attributes(results, w)?;
@@ -291,8 +220,8 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         run_id,
         steps: step,
         wall_seconds,
-        compute_seconds,
-        split,
+        compute_seconds: spent.compute_seconds,
+        split: spent.split(capsules.as_ref()),
         fluid_nodes,
         last,
         reason,
@@ -308,37 +237,117 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
     })
 }
 
-/// The handshake (docs/PROTOCOL.md): waits up to `startup` for each participant's `hello` and
-/// checks it, records the participants, sends the scene and waits for `ready`. Returns
-/// `<name> <version>` of each participant.
-fn handshake<S: iceoryx2::service::Service>(
-    fluid: &mut FluidParticipant<S>,
-    membrane: &mut Option<MembraneParticipant<S>>,
-    link: &mut FluidLink<S>,
-    obs: &ObservablesPort<S>,
+/// The capsule recorder of a run with a membrane: the mesh topology and the roster of capsules
+/// present, both sent by the membrane before `ready`.
+fn open_capsule_recorder<S: iceoryx2::service::Service>(
+    scene: &Scene,
+    link: &mut MembraneLink<S>,
     results: &mut ResultsFile,
-    toml: &str,
-    startup: Duration,
-) -> Result<Vec<String>, RunError> {
-    fluid.expect(ParticipantState::Hello, None);
-    if let Some(m) = membrane.as_mut() {
-        m.expect(ParticipantState::Hello, None);
+    resume: Option<&Bookkeeping>,
+) -> Result<CapsuleRecorder, RunError> {
+    let mut c = CapsuleRecorder::new(
+        link.take_topology()?,
+        scene,
+        results,
+        resume.map(|b| b.step),
+    )?;
+    let n0 = c.topology().capsules;
+    let roster = link.take_roster(n0)?.ok_or_else(|| RunError::Missing {
+        what: "the membrane's capsule roster (membrane/roster, sent before `ready`)".into(),
+    })?;
+    c.set_roster(roster);
+    Ok(c)
+}
+
+/// The per-record state of the capsule part of the loop, at the start of a run or restored.
+fn new_capsule_loop(scene: &Scene, resume: Option<&Bookkeeping>) -> CapsuleLoop {
+    CapsuleLoop {
+        centroids: Vec::with_capacity(scene.capsules.as_ref().map_or(0, |c| c.count)),
+        // An overlap before the checkpoint was already reported (and `first_overlap_step`
+        // set): a resumed run keeps that first step.
+        overlap_reported: resume
+            .and_then(|b| b.recorder)
+            .and_then(|r| r.min_gap)
+            .is_some_and(|gap| gap < 0.0),
+        decision_reported: resume.is_some_and(|b| b.decision_reported),
+        repulsion_strength: scene
+            .capsules
+            .as_ref()
+            .map_or(f64::NAN, |c| c.repulsion_strength),
     }
-    wait_serving(fluid, membrane, link, obs, startup)?;
-    let mut participants = vec![accept_hello(&mut fluid.peer, fluid.got.map(|s| s.message))?];
-    if let Some(m) = membrane.as_mut() {
-        participants.push(accept_hello(&mut m.peer, m.got.map(|s| s.message))?);
+}
+
+/// A resumed run: both participants load their checkpoint of step `b.step`; the capsule
+/// recorder takes the roster they restored and the checkpoint's running totals.
+fn restore<S: iceoryx2::service::Service>(
+    peers: &mut ParticipantSet<'_, S>,
+    b: &Bookkeeping,
+    capsules: Option<&mut CapsuleRecorder>,
+    membrane_link: Option<&mut MembraneLink<S>>,
+    stall: Duration,
+) -> Result<(), RunError> {
+    peers.request_both(Action::Restore, b.step, stall)?;
+    if let (Some(c), Some(l)) = (capsules, membrane_link) {
+        let n0 = c.topology().capsules;
+        if let Some(r) = l.take_roster(n0)? {
+            c.set_roster(r);
+        }
+        if let Some(t) = &b.recorder {
+            c.set_totals(t);
+        }
     }
-    results.set_attribute("participants", &participants.join("; "))?;
-    link.send_scene(toml)?;
-    fluid.expect(ParticipantState::Ready, None);
-    fluid.wake()?;
-    if let Some(m) = membrane.as_mut() {
-        m.expect(ParticipantState::Ready, None);
-        m.wake()?;
+    tracing::info!(step = b.step, "resumed from the checkpoint");
+    Ok(())
+}
+
+/// A new run with capsules: the initial shapes, asked for as a snapshot of step 0 (an advance
+/// to the current step), recorded, watched and published for observers.
+fn record_initial_shapes<S: iceoryx2::service::Service>(
+    peers: &mut ParticipantSet<'_, S>,
+    c: &mut CapsuleRecorder,
+    l: &mut MembraneLink<S>,
+    clog: Option<(&mut ClogWatch, &mut ClogOutput)>,
+    capsule_loop: &mut CapsuleLoop,
+    stall: Duration,
+) -> Result<(), RunError> {
+    peers
+        .membrane
+        .as_mut()
+        .ok_or_else(|| RunError::Missing {
+            what: "the membrane participant".into(),
+        })?
+        .send(Action::Advance, 0, FLAG_SEND_CAPSULES)?;
+    peers.fluid.send(Action::Advance, 0, 0)?;
+    peers.wait_serving(stall)?;
+    let (n, npc) = (c.topology().capsules, c.topology().nodes_per_capsule);
+    l.take_capsules(0, n, npc, |x, u| c.record(0, x, u, true))?;
+    if let Some((w, o)) = clog {
+        c.centroids_into(&mut capsule_loop.centroids);
+        let rec = w.observe(0, 0.0, &capsule_loop.centroids);
+        o.append(&rec, w.escape_steps(), w.blockages())?;
     }
-    wait_serving(fluid, membrane, link, obs, startup)?;
-    Ok(participants)
+    peers.obs.set_rows(c.observables());
+    if peers.obs.due(0) {
+        peers.obs.publish(0, RunPhase::Running)?;
+    }
+    Ok(())
+}
+
+/// The reason to stop a pure-fluid run at `record` because its flow is steady: the relative
+/// change of Q per step since the `previous` record is below `tolerance`. `None`: not steady
+/// yet, or no previous record.
+fn steady(
+    tolerance: f64,
+    previous: Option<&StatusRecord>,
+    record: &StatusRecord,
+) -> Option<String> {
+    let change = relative_change_per_step(previous?, record)?;
+    (change < tolerance).then(|| {
+        format!(
+            "steady: relative change of Q per step {change:.2e} < {tolerance:.1e} at step {}",
+            record.step
+        )
+    })
 }
 
 /// The clog datasets of results.h5 for the watch `w` (created, or for a resumed run reopened at
@@ -379,64 +388,4 @@ fn open_clog_output(
         Some(_) => {}
     }
     Ok(out)
-}
-
-/// The end of a run: sends `stop` at `step`, waits up to 10 s for `stopped`, and gives each
-/// process 10 s more to exit (then kills it).
-fn stop_participants<S: iceoryx2::service::Service>(
-    fluid: &mut FluidParticipant<S>,
-    membrane: &mut Option<MembraneParticipant<S>>,
-    link: &FluidLink<S>,
-    obs: &ObservablesPort<S>,
-    step: u64,
-) -> Result<(), RunError> {
-    let stopped_within = Duration::from_secs(10);
-    request_both(
-        fluid,
-        membrane,
-        link,
-        obs,
-        Action::Stop,
-        step,
-        stopped_within,
-    )?;
-    finish_both(fluid, membrane, Duration::from_secs(10));
-    Ok(())
-}
-
-/// Waits up to `limit` for the expected status of the fluid and (if any) the membrane, serving
-/// observers that join meanwhile.
-fn wait_serving<S: iceoryx2::service::Service>(
-    fluid: &mut FluidParticipant<S>,
-    membrane: &mut Option<MembraneParticipant<S>>,
-    link: &FluidLink<S>,
-    obs: &ObservablesPort<S>,
-    limit: Duration,
-) -> Result<(), RunError> {
-    wait_both(
-        fluid,
-        membrane,
-        &link.wake_me,
-        limit,
-        &|| obs.serve_late_joiners(),
-        |_| {},
-    )
-}
-
-/// Sends `action` for `step` (no flags) to the fluid, then to the membrane if any, and waits up
-/// to `limit` for both to answer ([`wait_serving`]).
-fn request_both<S: iceoryx2::service::Service>(
-    fluid: &mut FluidParticipant<S>,
-    membrane: &mut Option<MembraneParticipant<S>>,
-    link: &FluidLink<S>,
-    obs: &ObservablesPort<S>,
-    action: Action,
-    step: u64,
-    limit: Duration,
-) -> Result<(), RunError> {
-    fluid.send(action, step, 0)?;
-    if let Some(m) = membrane.as_mut() {
-        m.send(action, step, 0)?;
-    }
-    wait_serving(fluid, membrane, link, obs, limit)
 }

@@ -19,6 +19,7 @@ mod membrane_link;
 mod observables_port;
 mod options;
 mod participant;
+mod participant_set;
 pub mod peer;
 mod progress;
 mod run_summary;
@@ -26,6 +27,7 @@ mod status_port;
 mod steady_flow;
 mod summary_file;
 mod supervise;
+mod time_spent;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

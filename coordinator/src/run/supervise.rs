@@ -18,6 +18,7 @@ use super::fluid_link::FluidLink;
 use super::membrane_link::MembraneLink;
 use super::observables_port::ObservablesPort;
 use super::participant::{Participant, wait_all};
+use super::participant_set::ParticipantSet;
 use super::peer::Peer;
 use super::{Role, RunError, RunOptions, RunSummary};
 
@@ -149,11 +150,13 @@ pub(super) fn supervise<S: iceoryx2::service::Service>(
         toml,
         resume,
         results,
-        &mut link,
-        &mut fluid,
+        ParticipantSet {
+            fluid: &mut fluid,
+            membrane: &mut membrane,
+            link: &mut link,
+            obs: &mut observables,
+        },
         &mut membrane_link,
-        &mut membrane,
-        &mut observables,
         watch,
     );
     match outcome {
