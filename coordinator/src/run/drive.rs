@@ -21,7 +21,6 @@ use super::participant_set::ParticipantSet;
 use super::progress::Progress;
 use super::run_summary::{clog_summary, write_clog_attributes};
 use super::steady_flow::relative_change_per_step;
-use super::supervise::wait_both;
 use super::time_spent::TimeSpent;
 use super::{CapsuleHealth, RunError, RunOptions, RunSummary};
 
@@ -92,17 +91,9 @@ pub(super) fn drive<S: iceoryx2::service::Service>(
         if let Some(m) = peers.membrane.as_mut() {
             m.send(Action::Advance, leg.target, FLAG_SEND_CAPSULES)?;
         }
-        let obs = &*peers.obs;
-        wait_both(
-            peers.fluid,
-            peers.membrane,
-            &peers.link.wake_me,
-            stall,
-            &|| obs.serve_late_joiners(),
-            |hb| {
-                progress.heartbeat(hb);
-            },
-        )?;
+        peers.wait_reporting(stall, |hb| {
+            progress.heartbeat(hb);
+        })?;
         let s = peers.fluid.got.ok_or_else(|| RunError::Missing {
             what: "the fluid's status".into(),
         })?;

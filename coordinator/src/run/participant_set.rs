@@ -64,6 +64,16 @@ impl<S: iceoryx2::service::Service> ParticipantSet<'_, S> {
     /// Waits up to `limit` for the expected status of the fluid and (if any) the membrane,
     /// serving observers that join meanwhile.
     pub fn wait_serving(&mut self, limit: Duration) -> Result<(), RunError> {
+        self.wait_reporting(limit, |_| {})
+    }
+
+    /// [`Self::wait_serving`], handing each heartbeat's step (a participant still working
+    /// towards its target) to `on_heartbeat`.
+    pub fn wait_reporting(
+        &mut self,
+        limit: Duration,
+        on_heartbeat: impl FnMut(u64),
+    ) -> Result<(), RunError> {
         let obs = &*self.obs;
         wait_both(
             self.fluid,
@@ -71,7 +81,7 @@ impl<S: iceoryx2::service::Service> ParticipantSet<'_, S> {
             &self.link.wake_me,
             limit,
             &|| obs.serve_late_joiners(),
-            |_| {},
+            on_heartbeat,
         )
     }
 
