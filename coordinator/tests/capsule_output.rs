@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::Stdio;
 
-use common::one_test_at_a_time;
+use common::{one_test_at_a_time, python_check};
 use coordinator::output::*;
 use coordinator::run::peer::command_without_inherited_descriptors;
 use membrane_proc::icosphere::icosphere;
@@ -418,33 +418,85 @@ print("h5py capsule check ok")
 #[test]
 fn h5py_reads_the_capsule_output() {
     let _guard = one_test_at_a_time();
-    let importable = command_without_inherited_descriptors("python3")
-        .args(["-c", "import h5py, numpy"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !importable {
-        println!(
-            "skipping h5py_reads_the_capsule_output: python3 with h5py and numpy is not available"
-        );
-        return;
-    }
     let dir = tempfile::tempdir().expect("tempdir");
     write_test_output(dir.path());
     let m = mesh();
-    let out = command_without_inherited_descriptors("python3")
-        .args(["-c", H5PY_CHECK])
-        .arg(dir.path())
-        .arg(m.nodes.len().to_string())
-        .arg(m.triangles.len().to_string())
-        .output()
-        .expect("run python3");
-    assert!(
-        out.status.success(),
-        "h5py check failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let (n, t) = (m.nodes.len().to_string(), m.triangles.len().to_string());
+    python_check(
+        "h5py_reads_the_capsule_output",
+        "h5py, numpy",
+        H5PY_CHECK,
+        &[dir.path().as_os_str(), n.as_ref(), t.as_ref()],
+    );
+}
+
+/// Reads capsules.xmf with VTK's XDMF reader (`vtkXdmfReader`, behind ParaView's "Xdmf Reader")
+/// on a run where capsule 0 left between the two meshes: at time 0 both capsules (2n points, 2t
+/// triangles), at time 25 capsule 1 alone, its triangles taken through the sidecar's hyperslab.
+/// Each time's points are the positions written (read with h5py), every triangle joins nodes of
+/// one capsule, the `capsule` point attribute names the capsule of each node, and the volume
+/// each capsule's triangles enclose, computed from VTK's points and cells, is the volume of the
+/// mesh written (the stretch keeps it): a winding, offset or hyperslab error would change it.
+const VTK_CAPSULE_CHECK: &str = r#"
+import sys, os
+import h5py, numpy as np
+from vtkmodules.vtkIOXdmf2 import vtkXdmfReader
+from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as SDDP
+from vtkmodules.util.numpy_support import vtk_to_numpy
+d, n, t, volume = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+r = vtkXdmfReader()
+r.SetFileName(os.path.join(d, "capsules.xmf"))
+r.UpdateInformation()
+times = r.GetOutputInformation(0).Get(SDDP.TIME_STEPS())
+assert times is not None and list(times) == [0.0, 25.0], times
+with h5py.File(os.path.join(d, "results.h5"), "r") as f:
+    for time, step, ids in ((0.0, 0, [0, 1]), (25.0, 50, [1])):
+        r.UpdateTimeStep(time)
+        o = r.GetOutputDataObject(0)
+        assert o.IsA("vtkUnstructuredGrid"), o.GetClassName()
+        m = len(ids)
+        assert o.GetNumberOfPoints() == m * n and o.GetNumberOfCells() == m * t, (time, o.GetNumberOfPoints(), o.GetNumberOfCells())
+        points = vtk_to_numpy(o.GetPoints().GetData())
+        assert np.array_equal(points, f["capsules/mesh/%010d" % step][...]), time
+        assert {o.GetCellType(i) for i in range(m * t)} == {5}, "not all triangles (VTK_TRIANGLE = 5)"
+        tri = vtk_to_numpy(o.GetCells().GetConnectivityArray()).reshape(-1, 3)
+        capsule = vtk_to_numpy(o.GetPointData().GetArray("capsule"))
+        assert list(capsule) == [i for i in ids for _ in range(n)], (time, capsule)
+        for k in range(m):
+            own = tri[k * t:(k + 1) * t]
+            assert own.min() >= k * n and own.max() < (k + 1) * n, (time, k)
+            a, b, c = points[own[:, 0]], points[own[:, 1]], points[own[:, 2]]
+            enclosed = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
+            assert abs(enclosed - volume) < 1e-9 * volume, (time, k, enclosed, volume)
+print("vtk capsule check ok")
+"#;
+
+#[test]
+fn vtk_xdmf_reader_reads_the_capsule_meshes() {
+    let _guard = one_test_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let m = mesh();
+    let n = m.nodes.len();
+    let results = ResultsFile::create(dir.path(), "", &[]).expect("create results.h5");
+    let mut out = results.capsule_output(&layout(&m)).expect("capsule output");
+    out.write_mesh(0, 0.0, &positions(0))
+        .expect("both capsules");
+    out.write_mesh_of(50, 25.0, &positions(1)[n..], &[1])
+        .expect("capsule 1 alone");
+    drop(out);
+    drop(results);
+    let (n, t) = (n.to_string(), m.triangles.len().to_string());
+    let volume = format!("{:e}", m.volume());
+    python_check(
+        "vtk_xdmf_reader_reads_the_capsule_meshes",
+        "h5py, numpy, vtkmodules.vtkIOXdmf2",
+        VTK_CAPSULE_CHECK,
+        &[
+            dir.path().as_os_str(),
+            n.as_ref(),
+            t.as_ref(),
+            volume.as_ref(),
+        ],
     );
 }
 

@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 use std::process::Stdio;
 
-use common::one_test_at_a_time;
+use common::{one_test_at_a_time, python_check};
 use coordinator::output::*;
 use coordinator::run::peer::command_without_inherited_descriptors;
 use hdf5::types::VarLenUnicode;
@@ -324,29 +324,60 @@ print("h5py check ok")
 #[test]
 fn h5py_reads_the_file() {
     let _guard = one_test_at_a_time();
-    let importable = command_without_inherited_descriptors("python3")
-        .args(["-c", "import h5py, numpy"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !importable {
-        println!("skipping h5py_reads_the_file: python3 with h5py and numpy is not available");
-        return;
-    }
     let dir = tempfile::tempdir().expect("tempdir");
     write_test_file(dir.path());
-    let out = command_without_inherited_descriptors("python3")
-        .args(["-c", H5PY_CHECK])
-        .arg(dir.path())
-        .arg(SCENE)
-        .output()
-        .expect("run python3");
-    assert!(
-        out.status.success(),
-        "h5py check failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    python_check(
+        "h5py_reads_the_file",
+        "h5py, numpy",
+        H5PY_CHECK,
+        &[dir.path().as_os_str(), SCENE.as_ref()],
+    );
+}
+
+/// Reads results.xmf with VTK's XDMF reader (`vtkXdmfReader`, the reader behind ParaView's
+/// "Xdmf Reader"): the temporal collection gives the two snapshot steps as times, each snapshot is
+/// an image of 3×2×4 nodes at the lattice positions (origin 0, spacing 1 Δx, x fastest), and
+/// the velocity and density of the point at (x, y, z) are the values written for that node — an
+/// axis mix-up between the HDF5 (z, y, x) layout and VTK's points would fail here.
+const VTK_FIELD_CHECK: &str = r#"
+import sys, os
+from vtkmodules.vtkIOXdmf2 import vtkXdmfReader
+from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as SDDP
+from vtkmodules.util.numpy_support import vtk_to_numpy
+d = sys.argv[1]
+nx, ny, nz = 3, 2, 4
+r = vtkXdmfReader()
+r.SetFileName(os.path.join(d, "results.xmf"))
+r.UpdateInformation()
+times = r.GetOutputInformation(0).Get(SDDP.TIME_STEPS())
+assert times is not None and list(times) == [100.0, 2500.0], times
+for step in (100, 2500):
+    r.UpdateTimeStep(float(step))
+    o = r.GetOutputDataObject(0)
+    assert o.IsA("vtkImageData"), o.GetClassName()
+    assert o.GetDimensions() == (nx, ny, nz), o.GetDimensions()
+    assert o.GetOrigin() == (0.0, 0.0, 0.0) and o.GetSpacing() == (1.0, 1.0, 1.0)
+    v = vtk_to_numpy(o.GetPointData().GetArray("velocity"))
+    rho = vtk_to_numpy(o.GetPointData().GetArray("density"))
+    assert v.shape == (nx * ny * nz, 3) and rho.shape == (nx * ny * nz,), (v.shape, rho.shape)
+    for pid in range(nx * ny * nz):
+        x, y, z = o.GetPoint(pid)
+        base = step * 10000.0 + z * 1000 + y * 100 + x * 10 + 0.5
+        assert list(v[pid]) == [base, base + 1, base + 2], (step, pid, v[pid], base)
+        assert rho[pid] == base + 3, (step, pid, rho[pid], base)
+print("vtk field check ok")
+"#;
+
+#[test]
+fn vtk_xdmf_reader_reads_the_fields() {
+    let _guard = one_test_at_a_time();
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_test_file(dir.path());
+    python_check(
+        "vtk_xdmf_reader_reads_the_fields",
+        "vtkmodules.vtkIOXdmf2, numpy",
+        VTK_FIELD_CHECK,
+        &[dir.path().as_os_str()],
     );
 }
 

@@ -14,3 +14,35 @@ pub fn one_test_at_a_time() -> MutexGuard<'static, ()> {
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
+
+/// Runs `python3 -c script args…` — a check of our output by a reader we did not write (h5py,
+/// VTK's XDMF reader) — and fails the test with the script's output when it fails. When
+/// `python3 -c "import {imports}"` fails (no python3, or the modules are missing: `make test`
+/// installs them into `.venv` with scripts/python-env.sh), it prints that `test` is skipped and
+/// returns false; true when the check ran and passed.
+pub fn python_check(test: &str, imports: &str, script: &str, args: &[&std::ffi::OsStr]) -> bool {
+    use coordinator::run::peer::command_without_inherited_descriptors;
+    use std::process::Stdio;
+    let importable = command_without_inherited_descriptors("python3")
+        .args(["-c", &format!("import {imports}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !importable {
+        println!("skipping {test}: python3 with {imports} is not available");
+        return false;
+    }
+    let out = command_without_inherited_descriptors("python3")
+        .args(["-c", script])
+        .args(args)
+        .output()
+        .expect("run python3");
+    assert!(
+        out.status.success(),
+        "{test}: the python check failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    true
+}
