@@ -102,6 +102,10 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
         scene.capsules.as_ref().unwrap(),
     );
     assert_eq!(entrance_z, k.start as f64 - 1.5 * 2.0 * caps.radius);
+    // channel.xmf (read with VTK in coordinator/tests/channel_xmf.rs) holds the blocks.
+    let channel_xmf = std::fs::read_to_string(dir.path().join("channel.xmf")).unwrap();
+    assert!(channel_xmf.contains(r#"<Grid Name="constriction" GridType="Uniform">"#));
+    assert!(channel_xmf.contains(r#"TopologyType="Hexahedron" NumberOfElements="2""#));
     assert_eq!(attr(&file, "t_evac"), t_evac.to_string());
     // N(t) steps when the centroids pass z = 30, as the series shows.
     let series = read_capsule_series(&s.results).unwrap();

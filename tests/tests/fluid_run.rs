@@ -49,6 +49,11 @@ fn check_output(summary: &coordinator::run::RunSummary) {
         state.as_str()
     );
     assert!(summary.results.with_file_name("results.xmf").is_file());
+    // The duct's walls bound x and y (z periodic), and it has no constriction.
+    let channel_xmf =
+        std::fs::read_to_string(summary.results.with_file_name("channel.xmf")).unwrap();
+    assert!(channel_xmf.contains(r#"TopologyType="Quadrilateral" NumberOfElements="4""#));
+    assert!(!channel_xmf.contains("constriction"));
 }
 
 #[test]

@@ -1,8 +1,9 @@
 //! Output files: results.h5 and its XDMF sidecars (results.xmf for the fluid, capsules.xmf for
-//! the capsules).
+//! the capsules, channel.xmf for the walls and the constriction).
 
 mod append;
 mod capsules;
+mod channel_xdmf;
 mod clogging;
 mod health;
 mod open_file;
@@ -12,6 +13,7 @@ mod xdmf;
 pub use capsules::{
     CAPSULES_XMF_NAME, CapsuleLayout, CapsuleOutput, CapsuleSeries, read_capsule_series,
 };
+pub use channel_xdmf::{CHANNEL_XMF_NAME, ChannelGeometry, SolidBox, write_channel_xmf};
 pub use clogging::{ClogLayout, ClogOutput};
 pub use health::HealthOutput;
 pub use open_file::{open_for_reading, open_for_writing};

@@ -241,6 +241,9 @@ fn run_with<S: iceoryx2::service::Service>(
             ],
         )?,
     };
+    // The walls and the blocks, for ParaView beside the capsules and the fields; written again on
+    // a resume, so that a run begun before channel.xmf existed gets one.
+    crate::output::write_channel_xmf(&opts.out_dir, scene)?;
     let outcome = supervise::<S>(
         scene,
         opts,
