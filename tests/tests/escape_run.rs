@@ -118,6 +118,7 @@ fn capsules_passing_the_exit_are_counted_and_the_run_stops_when_evacuated() {
     mouth_episodes_agree(&s.results, &series);
     pair_offset_agrees(&s.results, &series, [e0, e1]);
     compare_runs_agrees(&s.results, &clog.escape_steps);
+    render_view_draws(dir.path());
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
@@ -237,6 +238,44 @@ fn script_json(
         String::from_utf8_lossy(&out.stderr)
     );
     Some(serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{script} JSON: {e}")))
+}
+
+/// `scripts/render_view.py` (VTK, off screen) draws the run's first capsule mesh in its channel
+/// from capsules.xmf and channel.xmf: a PNG of the size asked for, in which the capsules cover
+/// part of the picture; skipped without python3.
+fn render_view_draws(dir: &std::path::Path) {
+    let Some(python) = python_with(
+        "vtkmodules.vtkIOXdmf2, vtkmodules.vtkRenderingOpenGL2, numpy",
+        "scripts/render_view.py",
+    ) else {
+        return;
+    };
+    let png = dir.join("view-test.png");
+    let out = std::process::Command::new(python)
+        .arg(workspace().join("scripts").join("render_view.py"))
+        .arg(dir)
+        .args(["--step", "0", "--size", "640x200", "--json", "--out"])
+        .arg(&png)
+        .output()
+        .unwrap_or_else(|e| panic!("run render_view.py: {e}"));
+    assert!(
+        out.status.success(),
+        "render_view.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let drawn: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("render_view.py JSON: {e}"));
+    assert_eq!(drawn["step"], 0);
+    let share = drawn["capsule_pixels"].as_f64().unwrap();
+    assert!(
+        share > 0.005 && share < 0.5,
+        "capsules cover {share} of the picture"
+    );
+    // The PNG's IHDR: width and height, big-endian, at bytes 16..24.
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    assert_eq!((be(16), be(20)), (640, 200));
 }
 
 /// `scripts/opening_occupancy.py` (h5py) on a results file counts the capsules in the opening
