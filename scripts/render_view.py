@@ -10,7 +10,8 @@ in parallel projection, with the capsules' real shapes and shading.
     .venv/bin/python3 scripts/render_view.py DIR [--step STEP] [--out view.png] [--size 1500x300] [--json]
 
 STEP is a step with a capsule mesh (`/capsules/mesh/*` in DIR/results.h5; default the last one).
-Runs written before channel.xmf existed (clogsim before 4542597) get one when they are resumed.
+Runs written before channel.xmf existed (clogsim before 4542597) get one when a clogsim of 4542597
+or later resumes them.
 With --json it prints {step, capsule_nodes, png, width, height, capsule_pixels}, capsule_pixels
 being the share of the picture's pixels that show a capsule (coloured, not the white background
 or the grey channel). Needs the VTK of scripts/python-env.sh (`make test` installs it into .venv).
@@ -58,7 +59,7 @@ def main() -> int:
     paths = {name: os.path.join(args.dir, name) for name in ("capsules.xmf", "channel.xmf")}
     for name, path in paths.items():
         if not os.path.isfile(path):
-            why = "the run wrote no capsule mesh" if name == "capsules.xmf" else "written by clogsim 4542597 and later, at the start of a run or resume"
+            why = "the run wrote no capsule mesh" if name == "capsules.xmf" else "clogsim 4542597 and later write it at the start of a run or resume"
             print(f"render_view: {path} not found ({why})", file=sys.stderr)
             return 2
 
