@@ -140,3 +140,28 @@ fn a_pure_fluid_run_stops_once_the_flow_is_steady() {
     let fields = format!("fields/step_{:010}/velocity", summary.steps);
     assert!(file.dataset(&fields).is_ok(), "no {fields}");
 }
+
+/// A channel.xmf that cannot be written (here a directory with a file in it stands at its path)
+/// stops the run before the first step with an error naming the file, and results.h5 records
+/// the failure: nothing is left claiming to be running.
+#[test]
+fn an_unwritable_channel_xmf_fails_the_run_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let blocker = dir.path().join("channel.xmf");
+    std::fs::create_dir(&blocker).unwrap();
+    std::fs::write(blocker.join("keep"), b"").unwrap();
+    let scene = small_duct(8, 6, 4, 300, 100);
+    let opts = RunOptions {
+        out_dir: dir.path().to_path_buf(),
+        in_process: true,
+        threads: 1,
+        quiet: true,
+        ..RunOptions::default()
+    };
+    let err = run_scene(&scene, &opts).expect_err("the run must fail");
+    assert!(err.to_string().contains("channel.xmf"), "{err}");
+    let file = coordinator::output::open_for_reading(&dir.path().join("results.h5")).unwrap();
+    let state: hdf5::types::VarLenUnicode = file.attr("run_state").unwrap().read_scalar().unwrap();
+    assert!(state.as_str().starts_with("failed"), "{}", state.as_str());
+    assert!(state.as_str().contains("channel.xmf"), "{}", state.as_str());
+}

@@ -242,17 +242,21 @@ fn run_with<S: iceoryx2::service::Service>(
         )?,
     };
     // The walls and the blocks, for ParaView beside the capsules and the fields; written again on
-    // a resume, so that a run begun before channel.xmf existed gets one.
-    crate::output::write_channel_xmf(&opts.out_dir, scene)?;
-    let outcome = supervise::<S>(
-        scene,
-        opts,
-        run_id,
-        &toml,
-        &mut results,
-        resume.as_ref(),
-        launch,
-    );
+    // a resume, so that a run begun before channel.xmf existed gets one. A failure is the run's
+    // outcome, recorded in results.h5 and summary.json like any other.
+    let outcome = crate::output::write_channel_xmf(&opts.out_dir, scene)
+        .map_err(RunError::from)
+        .and_then(|()| {
+            supervise::<S>(
+                scene,
+                opts,
+                run_id,
+                &toml,
+                &mut results,
+                resume.as_ref(),
+                launch,
+            )
+        });
     let state = match &outcome {
         Ok(s) if s.interrupted => format!("interrupted: {}", s.reason),
         Ok(s) => format!("completed: {}", s.reason),
