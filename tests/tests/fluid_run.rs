@@ -160,7 +160,7 @@ fn an_unwritable_channel_xmf_fails_the_run_and_is_recorded() {
     };
     let err = run_scene(&scene, &opts).expect_err("the run must fail");
     assert!(err.to_string().contains("channel.xmf"), "{err}");
-    let file = coordinator::output::open_for_reading(&dir.path().join("results.h5")).unwrap();
+    let file = coordinator::output::open_for_reading(dir.path().join("results.h5")).unwrap();
     let state: hdf5::types::VarLenUnicode = file.attr("run_state").unwrap().read_scalar().unwrap();
     assert!(state.as_str().starts_with("failed"), "{}", state.as_str());
     assert!(state.as_str().contains("channel.xmf"), "{}", state.as_str());
