@@ -9,7 +9,7 @@ use membrane_proc::observables::CapsuleObservables;
 
 use super::append::append_element;
 use super::results_file::{H5_NAME, SERIES_CHUNK, all_datasets, write_str_attr};
-use super::xdmf::write_sidecar;
+use super::xdmf::{DOCUMENT_END, document_start, escape, write_sidecar};
 use super::{OutputError, ResultsFile};
 
 /// File name of the capsule XDMF sidecar, next to `results.h5`.
@@ -765,13 +765,7 @@ fn xdmf_text(
     mesh_capsules: &[usize],
 ) -> String {
     let h5 = escape(h5_name);
-    let mut s = String::from(concat!(
-        "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n",
-        "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n",
-        "<Xdmf xmlns:xi=\"http://www.w3.org/2001/XInclude\" Version=\"3.0\">\n",
-        "  <Domain>\n",
-        "    <Grid Name=\"capsules\" GridType=\"Collection\" CollectionType=\"Temporal\">\n",
-    ));
+    let mut s = document_start("capsules", "Temporal");
     let all_triangles = count * triangles;
     for (&(step, time), &m) in meshes.iter().zip(mesh_capsules) {
         let name = mesh_name(step);
@@ -810,22 +804,6 @@ fn xdmf_text(
 "#
         ));
     }
-    s.push_str("    </Grid>\n  </Domain>\n</Xdmf>\n");
+    s.push_str(DOCUMENT_END);
     s
-}
-
-/// `text` with the XML special characters replaced by entities.
-fn escape(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            c => out.push(c),
-        }
-    }
-    out
 }

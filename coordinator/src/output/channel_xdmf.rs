@@ -14,7 +14,7 @@ use std::path::Path;
 use protocol::scene::{Axis, Scene, opening_width};
 
 use super::OutputError;
-use super::xdmf::write_sidecar;
+use super::xdmf::{DOCUMENT_END, document_start, write_sidecar};
 
 /// File name of the sidecar in the run's output directory.
 pub const CHANNEL_XMF_NAME: &str = "channel.xmf";
@@ -131,18 +131,12 @@ impl ChannelGeometry {
     /// (quadrilaterals) and, when there is a constriction, a uniform grid "constriction"
     /// (hexahedra); a grid with no cell is left out. Corners inline as XML data.
     pub fn xmf_text(&self) -> String {
-        let mut s = String::from(concat!(
-            "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n",
-            "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n",
-            "<Xdmf xmlns:xi=\"http://www.w3.org/2001/XInclude\" Version=\"3.0\">\n",
-            "  <Domain>\n",
-            "    <Grid Name=\"channel\" GridType=\"Collection\" CollectionType=\"Spatial\">\n",
-        ));
+        let mut s = document_start("channel", "Spatial");
         let walls: Vec<[f64; 3]> = self.wall_quads().into_iter().flatten().collect();
         push_grid(&mut s, "walls", "Quadrilateral", 4, &walls);
         let blocks: Vec<[f64; 3]> = self.blocks.iter().flat_map(SolidBox::corners).collect();
         push_grid(&mut s, "constriction", "Hexahedron", 8, &blocks);
-        s.push_str("    </Grid>\n  </Domain>\n</Xdmf>\n");
+        s.push_str(DOCUMENT_END);
         s
     }
 }

@@ -69,13 +69,7 @@ fn temp_path(path: &Path) -> Result<PathBuf, OutputError> {
 fn xdmf_text(h5_name: &str, dims: [usize; 3], snapshots: &[u64]) -> String {
     let [nx, ny, nz] = dims;
     let h5 = escape(h5_name);
-    let mut s = String::from(concat!(
-        "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n",
-        "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n",
-        "<Xdmf xmlns:xi=\"http://www.w3.org/2001/XInclude\" Version=\"3.0\">\n",
-        "  <Domain>\n",
-        "    <Grid Name=\"fluid\" GridType=\"Collection\" CollectionType=\"Temporal\">\n",
-    ));
+    let mut s = document_start("fluid", "Temporal");
     for step in snapshots {
         let group = format!("/fields/step_{step:010}");
         s.push_str(&format!(
@@ -96,12 +90,31 @@ fn xdmf_text(h5_name: &str, dims: [usize; 3], snapshots: &[u64]) -> String {
 "#
         ));
     }
-    s.push_str("    </Grid>\n  </Domain>\n</Xdmf>\n");
+    s.push_str(DOCUMENT_END);
     s
 }
 
+/// The start of an XDMF 3 document up to the opening tag of its one outer grid, a collection
+/// `name` of `collection_type` ("Temporal" or "Spatial"); [`DOCUMENT_END`] closes it. Shared by
+/// results.xmf, capsules.xmf and channel.xmf.
+pub(super) fn document_start(name: &str, collection_type: &str) -> String {
+    format!(
+        concat!(
+            "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n",
+            "<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n",
+            "<Xdmf xmlns:xi=\"http://www.w3.org/2001/XInclude\" Version=\"3.0\">\n",
+            "  <Domain>\n",
+            "    <Grid Name=\"{}\" GridType=\"Collection\" CollectionType=\"{}\">\n",
+        ),
+        name, collection_type
+    )
+}
+
+/// Closes the document that [`document_start`] began.
+pub(super) const DOCUMENT_END: &str = "    </Grid>\n  </Domain>\n</Xdmf>\n";
+
 /// `text` with the XML special characters replaced by entities.
-fn escape(text: &str) -> String {
+pub(super) fn escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
     for c in text.chars() {
         match c {
