@@ -74,22 +74,10 @@ impl ChannelGeometry {
         let g = &scene.geometry;
         let size = [g.width, g.height, g.length];
         let periodic = [Axis::X, Axis::Y, Axis::Z].map(|a| g.periodic.contains(&a));
-        let mut blocks = Vec::new();
-        if let (Some(c), Some(d)) = (&g.constriction, opening_width(scene)?) {
-            let d = d.min(g.width);
-            let left = (g.width - d) / 2;
-            let (z0, z1) = (c.start as f64 - 0.5, (c.start + c.length) as f64 - 0.5);
-            let (y0, y1) = (-0.5, g.height as f64 - 0.5);
-            let sides = [(0, left), (left + d, g.width)];
-            for (first, end) in sides {
-                if end > first && c.length > 0 {
-                    blocks.push(SolidBox {
-                        lo: [first as f64 - 0.5, y0, z0],
-                        hi: [end as f64 - 0.5, y1, z1],
-                    });
-                }
-            }
-        }
+        let blocks = match (&g.constriction, opening_width(scene)?) {
+            (Some(c), Some(d)) => constriction_blocks([g.width, g.height], c.start, c.length, d),
+            _ => Vec::new(),
+        };
         Ok(ChannelGeometry {
             size,
             periodic,
@@ -139,6 +127,32 @@ impl ChannelGeometry {
         s.push_str(DOCUMENT_END);
         s
     }
+}
+
+/// The constriction's solid blocks in a channel `cross` = [W, H] nodes wide and high: z ∈
+/// [`start`, `start` + `length`), the full height, x < (W − D)/2 and x ≥ (W − D)/2 + D for an
+/// opening of D = `opening` nodes — the nodes the fluid lattice makes solid — with faces
+/// half-way between nodes. The low-x block first; a side without a solid node is left out.
+/// channel.xmf and the top view (`clogsim plot`) draw these.
+pub fn constriction_blocks(
+    cross: [usize; 2],
+    start: usize,
+    length: usize,
+    opening: usize,
+) -> Vec<SolidBox> {
+    let [width, height] = cross;
+    let d = opening.min(width);
+    let left = (width - d) / 2;
+    let (z0, z1) = (start as f64 - 0.5, (start + length) as f64 - 0.5);
+    let (y0, y1) = (-0.5, height as f64 - 0.5);
+    [(0, left), (left + d, width)]
+        .into_iter()
+        .filter(|&(first, end)| end > first && length > 0)
+        .map(|(first, end)| SolidBox {
+            lo: [first as f64 - 0.5, y0, z0],
+            hi: [end as f64 - 0.5, y1, z1],
+        })
+        .collect()
 }
 
 /// Appends a uniform grid `name` of cells of `per_cell` corners each, `points` listed cell by

@@ -13,7 +13,9 @@ mod xdmf;
 pub use capsules::{
     CAPSULES_XMF_NAME, CapsuleLayout, CapsuleOutput, CapsuleSeries, read_capsule_series,
 };
-pub use channel_xdmf::{CHANNEL_XMF_NAME, ChannelGeometry, SolidBox, write_channel_xmf};
+pub use channel_xdmf::{
+    CHANNEL_XMF_NAME, ChannelGeometry, SolidBox, constriction_blocks, write_channel_xmf,
+};
 pub use clogging::{ClogLayout, ClogOutput};
 pub use health::HealthOutput;
 pub use open_file::{open_for_reading, open_for_writing};

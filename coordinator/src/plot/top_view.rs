@@ -7,6 +7,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use protocol::scene::opening_width;
 
+use crate::output::constriction_blocks;
+
 use super::hull::convex_hull;
 use super::read::{Mesh, Results};
 use super::{FONT, PALETTE, PlotError, darker, draw_err, format_time};
@@ -54,16 +56,13 @@ impl Channel {
         (self.start + self.blocks) as f64
     }
 
-    /// The two blocks as (z₀, x₀)–(z₁, x₁) rectangles, the same nodes as the fluid lattice makes
-    /// solid (x < (W − D)/2 and x ≥ (W − D)/2 + D, rounding down), faces half-way between nodes.
-    fn block_rects(&self) -> [[(f64, f64); 2]; 2] {
-        let left = ((self.width - self.opening.min(self.width)) / 2) as f64;
-        let (z0, z1) = (self.start as f64 - 0.5, self.exit() - 0.5);
-        let w = self.width as f64 - 0.5;
-        [
-            [(z0, -0.5), (z1, left - 0.5)],
-            [(z0, left + self.opening as f64 - 0.5), (z1, w)],
-        ]
+    /// The blocks as (z₀, x₀)–(z₁, x₁) rectangles: [`constriction_blocks`], the nodes the fluid
+    /// lattice makes solid, as channel.xmf draws them.
+    fn block_rects(&self) -> Vec<[(f64, f64); 2]> {
+        constriction_blocks([self.width, 1], self.start, self.blocks, self.opening)
+            .iter()
+            .map(|b| [(b.lo[2], b.lo[0]), (b.hi[2], b.hi[0])])
+            .collect()
     }
 }
 
