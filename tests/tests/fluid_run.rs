@@ -5,18 +5,23 @@ use clogsim_tests::{executable, small_duct};
 use coordinator::output::read_timeseries;
 use coordinator::run::{RunOptions, run_scene};
 
-fn run(in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary {
-    // SAFETY: set before any thread of this test reads it; all tests set the same value.
-    unsafe { std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc")) };
-    let scene = small_duct(8, 6, 4, 300, 100);
-    let opts = RunOptions {
+/// Quiet, one thread, output into `dir`, the participants in-process or as child processes.
+fn options(in_process: bool, dir: &std::path::Path) -> RunOptions {
+    RunOptions {
         out_dir: dir.to_path_buf(),
         in_process,
         threads: 1,
         quiet: true,
         run_on: false,
         ..RunOptions::default()
-    };
+    }
+}
+
+fn run(in_process: bool, dir: &std::path::Path) -> coordinator::run::RunSummary {
+    // SAFETY: set before any thread of this test reads it; all tests set the same value.
+    unsafe { std::env::set_var("CLOGSIM_FLUID_PROC", executable("fluid-proc")) };
+    let scene = small_duct(8, 6, 4, 300, 100);
+    let opts = options(in_process, dir);
     run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"))
 }
 
@@ -109,13 +114,7 @@ fn a_pure_fluid_run_stops_once_the_flow_is_steady() {
     let mut scene = small_duct(8, 6, 4, 20_000, 20);
     let tol = 1e-8;
     scene.run.steady_tolerance = Some(tol);
-    let opts = RunOptions {
-        out_dir: dir.path().to_path_buf(),
-        in_process: true,
-        threads: 1,
-        quiet: true,
-        ..RunOptions::default()
-    };
+    let opts = options(true, dir.path());
     let summary = run_scene(&scene, &opts).unwrap_or_else(|e| panic!("run failed: {e}"));
     assert!(summary.reason.starts_with("steady"), "{}", summary.reason);
     // The duct's slowest viscous mode decays with time constant 1/(νπ²(1/W² + 1/H²)) ≈ 23 steps
@@ -151,13 +150,7 @@ fn an_unwritable_channel_xmf_fails_the_run_and_is_recorded() {
     std::fs::create_dir(&blocker).unwrap();
     std::fs::write(blocker.join("keep"), b"").unwrap();
     let scene = small_duct(8, 6, 4, 300, 100);
-    let opts = RunOptions {
-        out_dir: dir.path().to_path_buf(),
-        in_process: true,
-        threads: 1,
-        quiet: true,
-        ..RunOptions::default()
-    };
+    let opts = options(true, dir.path());
     let err = run_scene(&scene, &opts).expect_err("the run must fail");
     assert!(err.to_string().contains("channel.xmf"), "{err}");
     let file = coordinator::output::open_for_reading(dir.path().join("results.h5")).unwrap();
