@@ -7,6 +7,7 @@ use fluid_proc::bench::{
     BYTES_PER_UPDATE_F64, copy_ceiling_mlups, lbm_mlups, median_spread, stream_bandwidth,
 };
 use fluid_proc::{FluidSolver, Lattice, Relaxation};
+use protocol::scene::ConstrictionBlocks;
 use serde::Serialize;
 
 /// One measured configuration.
@@ -60,12 +61,13 @@ pub struct FluidBench {
 
 /// The paper channel with a D/d = 1.25 constriction (D = 10, blocks z ∈ [100, 150)).
 pub fn paper_channel() -> Lattice {
-    let (w, h, l, d) = (50, 15, 300, 10);
+    let (w, h, l) = (50, 15, 300);
     let mut lattice = Lattice::open_box(w, h, l, [false, false, true]);
-    let left = (w - d) / 2;
-    for z in 100..150 {
+    let blocks = ConstrictionBlocks::new(w, 100, 50, 10);
+    let [low_x, high_x] = blocks.x_ranges();
+    for z in blocks.z_range() {
         for y in 0..h {
-            for x in (0..left).chain(left + d..w) {
+            for x in low_x.clone().chain(high_x.clone()) {
                 let i = lattice.index(x, y, z);
                 lattice.solid[i] = true;
             }

@@ -7,7 +7,7 @@
 //! −½ and n − ½ in node coordinates). They are at rest, except that the two walls bounding y may
 //! slide along themselves ([`WallMotion`]) to impose simple shear.
 
-use protocol::scene::{Axis, Scene, opening_width};
+use protocol::scene::{Axis, ConstrictionBlocks, Scene};
 
 /// Extent, periodicity and solid mask of a lattice.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,11 +76,11 @@ impl Lattice {
             g.periodic.contains(&Axis::Z),
         ];
         let mut lattice = Lattice::open_box(g.width, g.height, g.length, periodic);
-        if let (Some(c), Ok(Some(d))) = (&g.constriction, opening_width(scene)) {
-            let left = (g.width - d) / 2;
-            for z in c.start..c.start + c.length {
+        if let Ok(Some(blocks)) = ConstrictionBlocks::of_scene(scene) {
+            let [low_x, high_x] = blocks.x_ranges();
+            for z in blocks.z_range() {
                 for y in 0..g.height {
-                    for x in (0..left).chain(left + d..g.width) {
+                    for x in low_x.clone().chain(high_x.clone()) {
                         let i = lattice.index(x, y, z);
                         lattice.solid[i] = true;
                     }

@@ -5,7 +5,7 @@
 use membrane_proc::placement::Rng;
 use membrane_proc::repulsion::{Repulsion, RepulsionWorkspace, Walls, add_repulsion};
 use nalgebra::Vector3;
-use protocol::scene::{WallRepulsion, parse_scene};
+use protocol::scene::{ConstrictionBlocks, WallRepulsion, parse_scene};
 
 /// The box of the tests: 20 × 15 × 84 nodes, z periodic, a constriction of width D = 10 over
 /// z ∈ [44, 54) (left = 5: solid block nodes x ∈ [0, 4] and [15, 19]).
@@ -15,7 +15,9 @@ const CONSTRICTION: (usize, usize, usize) = (44, 10, 10);
 const STRENGTH: f64 = 1.0e-3;
 
 fn walls() -> Walls {
-    Walls::new(SIZE, PERIODIC, Some(CONSTRICTION))
+    let (start, length, d) = CONSTRICTION;
+    let blocks = ConstrictionBlocks::new(SIZE[0], start, length, d);
+    Walls::new(SIZE, PERIODIC, Some(blocks))
 }
 
 fn solid_node_law() -> Repulsion {

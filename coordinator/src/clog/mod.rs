@@ -28,7 +28,7 @@
 //!
 //! Time is in lattice time steps, lengths in lattice spacings.
 
-use protocol::scene::{ClogClock, ClogCriterion, ClogWatched, Derived, Scene};
+use protocol::scene::{ClogClock, ClogCriterion, ClogWatched, ConstrictionBlocks, Derived, Scene};
 use serde::{Deserialize, Serialize};
 
 /// The state of a run as far as clogging goes.
@@ -227,8 +227,7 @@ impl ClogWatch {
     pub fn for_scene(scene: &Scene) -> Option<ClogWatch> {
         let caps = scene.capsules.as_ref()?;
         let d = Derived::of(scene);
-        let k = scene.geometry.constriction.as_ref()?;
-        let (w, open) = (scene.geometry.width as f64, d.opening? as f64);
+        let blocks = ConstrictionBlocks::of_scene(scene).ok().flatten()?;
         let mut watch = ClogWatch::new(
             d.exit_z?,
             d.opening_volume?,
@@ -236,13 +235,11 @@ impl ClogWatch {
             caps.count,
             scene.run.clog.clone(),
         );
-        // Nodes 0 … W − 1 along x, the opening centred: its faces at (W ∓ D)/2 − ½.
-        watch.front = [
-            (w - open) / 2.0 - 0.5,
-            (w + open) / 2.0 - 0.5,
-            k.start as f64 - 3.0 * caps.radius,
-        ];
-        watch.entrance_z = Some(k.start as f64 - scene.run.clog.entrance_depth * 2.0 * caps.radius);
+        // The opening between the blocks' faces x₀ − ½ and x₀ + D − ½ (nodes 0 … W − 1 along x).
+        let [x_lo, x_hi] = blocks.opening_faces();
+        let start = blocks.start as f64;
+        watch.front = [x_lo, x_hi, start - 3.0 * caps.radius];
+        watch.entrance_z = Some(start - scene.run.clog.entrance_depth * 2.0 * caps.radius);
         Some(watch)
     }
 

@@ -11,7 +11,7 @@
 
 use std::path::Path;
 
-use protocol::scene::{Axis, Scene, opening_width};
+use protocol::scene::{Axis, ConstrictionBlocks, Scene};
 
 use super::OutputError;
 use super::xdmf::{DOCUMENT_END, document_start, write_sidecar};
@@ -74,10 +74,9 @@ impl ChannelGeometry {
         let g = &scene.geometry;
         let size = [g.width, g.height, g.length];
         let periodic = [Axis::X, Axis::Y, Axis::Z].map(|a| g.periodic.contains(&a));
-        let blocks = match (&g.constriction, opening_width(scene)?) {
-            (Some(c), Some(d)) => constriction_blocks([g.width, g.height], c.start, c.length, d),
-            _ => Vec::new(),
-        };
+        let blocks = ConstrictionBlocks::of_scene(scene)?
+            .map(|b| constriction_blocks(&b, g.height))
+            .unwrap_or_default();
         Ok(ChannelGeometry {
             size,
             periodic,
@@ -129,28 +128,19 @@ impl ChannelGeometry {
     }
 }
 
-/// The constriction's solid blocks in a channel `cross` = [W, H] nodes wide and high: z ∈
-/// [`start`, `start` + `length`), the full height, x < (W − D)/2 and x ≥ (W − D)/2 + D for an
-/// opening of D = `opening` nodes — the nodes the fluid lattice makes solid — with faces
-/// half-way between nodes. The low-x block first; a side without a solid node is left out.
-/// channel.xmf and the top view (`clogsim plot`) draw these.
-pub fn constriction_blocks(
-    cross: [usize; 2],
-    start: usize,
-    length: usize,
-    opening: usize,
-) -> Vec<SolidBox> {
-    let [width, height] = cross;
-    let d = opening.min(width);
-    let left = (width - d) / 2;
-    let (z0, z1) = (start as f64 - 0.5, (start + length) as f64 - 0.5);
+/// The constriction's solid blocks `blocks` in a channel H = `height` nodes high, as boxes:
+/// their node ranges ([`ConstrictionBlocks`], the nodes the fluid lattice makes solid) over the
+/// full height, with faces half-way between nodes. The low-x block first; a side without a
+/// solid node is left out. channel.xmf and the top view (`clogsim plot`) draw these.
+pub fn constriction_blocks(blocks: &ConstrictionBlocks, height: usize) -> Vec<SolidBox> {
+    let [z0, z1] = blocks.z_faces();
     let (y0, y1) = (-0.5, height as f64 - 0.5);
-    [(0, left), (left + d, width)]
+    blocks
+        .x_faces()
         .into_iter()
-        .filter(|&(first, end)| end > first && length > 0)
-        .map(|(first, end)| SolidBox {
-            lo: [first as f64 - 0.5, y0, z0],
-            hi: [end as f64 - 0.5, y1, z1],
+        .map(|[x0, x1]| SolidBox {
+            lo: [x0, y0, z0],
+            hi: [x1, y1, z1],
         })
         .collect()
 }

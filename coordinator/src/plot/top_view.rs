@@ -5,7 +5,7 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use protocol::scene::opening_width;
+use protocol::scene::ConstrictionBlocks;
 
 use crate::output::constriction_blocks;
 
@@ -40,26 +40,25 @@ const ESCAPED_SHADE: f64 = 0.55;
 struct Channel {
     /// L: nodes along z.
     length: usize,
-    /// W: nodes along x.
-    width: usize,
-    /// First node (z) of the constriction blocks.
-    start: usize,
-    /// Nodes (z) covered by the blocks.
-    blocks: usize,
-    /// D: opening width (nodes), centred in x.
-    opening: usize,
+    /// The constriction's solid nodes: W, L_in, L_obst and the opening D centred in x.
+    blocks: ConstrictionBlocks,
 }
 
 impl Channel {
-    /// The z of the constriction exit: a capsule whose centroid has z ≥ this has escaped.
-    fn exit(&self) -> f64 {
-        (self.start + self.blocks) as f64
+    /// W: nodes along x.
+    fn width(&self) -> usize {
+        self.blocks.channel_width
     }
 
-    /// The blocks as (z₀, x₀)–(z₁, x₁) rectangles: [`constriction_blocks`], the nodes the fluid
+    /// The z of the constriction exit: a capsule whose centroid has z ≥ this has escaped.
+    fn exit(&self) -> f64 {
+        self.blocks.z_range().end as f64
+    }
+
+    /// The blocks as (z₀, x₀)–(z₁, x₁) rectangles: [`constriction_blocks`] of the nodes the fluid
     /// lattice makes solid, as channel.xmf draws them.
     fn block_rects(&self) -> Vec<[(f64, f64); 2]> {
-        constriction_blocks([self.width, 1], self.start, self.blocks, self.opening)
+        constriction_blocks(&self.blocks, 1)
             .iter()
             .map(|b| [(b.lo[2], b.lo[0]), (b.hi[2], b.hi[0])])
             .collect()
@@ -126,7 +125,7 @@ pub fn plot_top_view(results: &Results, png: &Path, moments: usize) -> Result<()
         ));
     }
     let g = &scene.geometry;
-    let (Some(c), Ok(Some(opening))) = (&g.constriction, opening_width(scene)) else {
+    let Ok(Some(blocks)) = ConstrictionBlocks::of_scene(scene) else {
         return Err(no_data(
             "geometry.constriction in the scene",
             "the top view shows capsules passing a constriction, and this channel has none",
@@ -134,10 +133,7 @@ pub fn plot_top_view(results: &Results, png: &Path, moments: usize) -> Result<()
     };
     let channel = Channel {
         length: g.length,
-        width: g.width,
-        start: c.start,
-        blocks: c.length,
-        opening,
+        blocks,
     };
     let (count, n) = results.capsule_layout(FIGURE)?;
     let names = results.mesh_names()?;
@@ -162,9 +158,9 @@ pub fn plot_top_view(results: &Results, png: &Path, moments: usize) -> Result<()
             format!(
                 "{}: top view (x–z plane), flow left → right; constriction z ∈ [{}, {}), opening D = {}; {} capsules; lattice spacings",
                 scene.name,
-                c.start,
-                c.start + c.length,
-                opening,
+                blocks.start,
+                blocks.start + blocks.length,
+                blocks.opening,
                 count
             ),
             (15, 12),
@@ -227,8 +223,8 @@ fn draw_panel<DB: DrawingBackend>(
         (MARGIN as i32 + Y_LABELS as i32, 6),
         (FONT, 16).into_font(),
     ))?;
-    let (plot_w, _) = plot_area(channel.length, channel.width);
-    let (l, w) = (channel.length as f64, channel.width as f64);
+    let (plot_w, _) = plot_area(channel.length, channel.width());
+    let (l, w) = (channel.length as f64, channel.width() as f64);
     let mut chart = ChartBuilder::on(&chart_area)
         .margin_top(MARGIN)
         .margin_bottom(MARGIN)
@@ -318,10 +314,7 @@ mod tests {
         // W = 50, D = 18: solid x ∈ [0, 16) and [34, 50), faces half-way between nodes.
         let c = Channel {
             length: 300,
-            width: 50,
-            start: 100,
-            blocks: 50,
-            opening: 18,
+            blocks: ConstrictionBlocks::new(50, 100, 50, 18),
         };
         assert_eq!(c.exit(), 150.0);
         assert_eq!(

@@ -4,7 +4,7 @@
 //! [`super`]).
 
 use nalgebra::Vector3;
-use protocol::scene::{Axis, Scene, opening_width};
+use protocol::scene::{Axis, ConstrictionBlocks, Scene};
 
 use super::RepulsionError;
 
@@ -50,15 +50,12 @@ impl Walls {
             g.periodic.contains(&Axis::Y),
             g.periodic.contains(&Axis::Z),
         ];
-        let opening = opening_width(scene).map_err(|p| RepulsionError::Geometry {
-            field: p.field,
-            value: p.value,
-            allowed: p.allowed,
-        })?;
-        let constriction = match (&g.constriction, opening) {
-            (Some(c), Some(d)) => Some((c.start, c.length, d)),
-            _ => None,
-        };
+        let constriction =
+            ConstrictionBlocks::of_scene(scene).map_err(|p| RepulsionError::Geometry {
+                field: p.field,
+                value: p.value,
+                allowed: p.allowed,
+            })?;
         Ok(Walls::new(
             [g.width, g.height, g.length],
             periodic,
@@ -67,12 +64,12 @@ impl Walls {
     }
 
     /// Boundaries of a W × H × L box (`size` = [W, H, L] nodes) with the given periodic axes and
-    /// an optional constriction `(start, length, D)`: solid nodes z ∈ [start, start + length),
-    /// x outside the centred opening of width D, full height.
+    /// an optional constriction: the solid nodes of `constriction` (z ∈ [L_in, L_in + L_obst),
+    /// x outside the centred opening of width D, full height), faces half-way to the fluid nodes.
     pub fn new(
         size: [usize; 3],
         periodic: [bool; 3],
-        constriction: Option<(usize, usize, usize)>,
+        constriction: Option<ConstrictionBlocks>,
     ) -> Walls {
         let sizef = [size[0] as f64, size[1] as f64, size[2] as f64];
         let mut planes = Vec::with_capacity(6);
@@ -91,29 +88,26 @@ impl Walls {
             }
         }
         let mut blocks = Vec::with_capacity(2);
-        if let Some((start, length, d)) = constriction
-            && d < size[0]
-            && length > 0
+        if let Some(c) = constriction
+            && c.opening < c.channel_width
+            && c.length > 0
         {
-            let left = (size[0] - d) as f64 / 2.0;
-            let (zlo, zhi, zopen) = if periodic[2] && length >= size[2] {
+            let [x_lo, x_hi] = c.opening_faces();
+            let (zlo, zhi, zopen) = if periodic[2] && c.length >= size[2] {
                 (f64::NEG_INFINITY, f64::INFINITY, [false, false])
             } else {
-                (
-                    start as f64 - 0.5,
-                    (start + length) as f64 - 0.5,
-                    [true, true],
-                )
+                let [zlo, zhi] = c.z_faces();
+                (zlo, zhi, [true, true])
             };
             let y = (f64::NEG_INFINITY, f64::INFINITY);
             blocks.push(Block {
                 lo: [-0.5, y.0, zlo],
-                hi: [left - 0.5, y.1, zhi],
+                hi: [x_lo, y.1, zhi],
                 open: [[false, true], [false, false], zopen],
             });
             blocks.push(Block {
-                lo: [left + d as f64 - 0.5, y.0, zlo],
-                hi: [sizef[0] - 0.5, y.1, zhi],
+                lo: [x_hi, y.0, zlo],
+                hi: [c.channel_width as f64 - 0.5, y.1, zhi],
                 open: [[true, false], [false, false], zopen],
             });
         }
