@@ -54,11 +54,11 @@ pub fn subscribe(
 ) -> Result<ObservablesSubscriber, LiveError> {
     let service = observables_service(node, run_id, Side::Open)?;
     service.subscriber_builder().create().map_err(|e| {
-        LiveError::Service(ServiceError::Iceoryx {
-            service: format!("clogsim/{run_id:016x}/observables"),
-            action: "create subscriber",
-            detail: format!("{e:?}"),
-        })
+        LiveError::Service(ServiceError::iceoryx(
+            format!("clogsim/{run_id:016x}/observables"),
+            "create subscriber",
+            e,
+        ))
     })
 }
 
@@ -66,13 +66,9 @@ pub fn subscribe(
 fn newest(sub: &ObservablesSubscriber) -> Result<Option<(ObservablesHeader, Vec<f64>)>, LiveError> {
     let mut latest = None;
     loop {
-        let sample = sub.receive().map_err(|e| {
-            LiveError::Service(ServiceError::Iceoryx {
-                service: "observables".into(),
-                action: "receive",
-                detail: format!("{e:?}"),
-            })
-        })?;
+        let sample = sub
+            .receive()
+            .map_err(|e| LiveError::Service(ServiceError::iceoryx("observables", "receive", e)))?;
         let Some(sample) = sample else {
             return Ok(latest);
         };

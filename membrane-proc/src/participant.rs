@@ -102,13 +102,7 @@ fn io<E: std::fmt::Debug>(
     service: &'static str,
     action: &'static str,
 ) -> impl Fn(E) -> ParticipantError {
-    move |e| {
-        ParticipantError::Service(ServiceError::Iceoryx {
-            service: service.to_owned(),
-            action,
-            detail: format!("{e:?}"),
-        })
-    }
+    move |e| ParticipantError::Service(ServiceError::iceoryx(service, action, e))
 }
 
 /// The participant's control channel: MembraneStatus out, commands in.

@@ -32,12 +32,8 @@ pub fn list_runs<S: iceoryx2::service::Service>() -> Result<Vec<u64>, ServiceErr
 /// (see [`clog_clock_of_run`]; `None` for a run without one).
 pub fn list_runs_with_clocks<S: iceoryx2::service::Service>()
 -> Result<Vec<(u64, Option<String>)>, ServiceError> {
-    let clock_key =
-        AttributeKey::try_from(CLOG_CLOCK_ATTRIBUTE).map_err(|e| ServiceError::Iceoryx {
-            service: "clogsim/*/observables".into(),
-            action: "naming the attribute",
-            detail: format!("{e:?}"),
-        })?;
+    let clock_key = AttributeKey::try_from(CLOG_CLOCK_ATTRIBUTE)
+        .map_err(|e| ServiceError::iceoryx("clogsim/*/observables", "naming the attribute", e))?;
     let mut runs = Vec::new();
     S::list(&Config::default(), |details| {
         let s = &details.static_details;
@@ -50,11 +46,7 @@ pub fn list_runs_with_clocks<S: iceoryx2::service::Service>()
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| ServiceError::Iceoryx {
-        service: "clogsim/*/observables".into(),
-        action: "list",
-        detail: format!("{e:?}"),
-    })?;
+    .map_err(|e| ServiceError::iceoryx("clogsim/*/observables", "list", e))?;
     runs.sort_unstable_by_key(|(id, _)| *id);
     runs.dedup_by_key(|(id, _)| *id);
     Ok(runs)
@@ -91,11 +83,8 @@ fn attribute_of_service<S: iceoryx2::service::Service>(
     service: &str,
     key: &str,
 ) -> Result<Option<Option<String>>, ServiceError> {
-    let key = AttributeKey::try_from(key).map_err(|e| ServiceError::Iceoryx {
-        service: service.to_owned(),
-        action: "naming the attribute",
-        detail: format!("{e:?}"),
-    })?;
+    let key = AttributeKey::try_from(key)
+        .map_err(|e| ServiceError::iceoryx(service, "naming the attribute", e))?;
     let mut found = None;
     S::list(&Config::default(), |details| {
         if details.static_details.name().as_str() == service {
@@ -110,11 +99,7 @@ fn attribute_of_service<S: iceoryx2::service::Service>(
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| ServiceError::Iceoryx {
-        service: service.to_owned(),
-        action: "list",
-        detail: format!("{e:?}"),
-    })?;
+    .map_err(|e| ServiceError::iceoryx(service, "list", e))?;
     Ok(found)
 }
 

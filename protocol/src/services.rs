@@ -5,6 +5,8 @@
 //! meet. Every service carries the attribute `clogsim-protocol-version` = [`PROTOCOL_VERSION`];
 //! a participant of another version is refused when it opens the service.
 
+use std::fmt::Debug;
+
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -43,12 +45,26 @@ pub enum ServiceError {
     },
 }
 
-fn fail<'a>(service: &'a str, action: &'static str) -> impl Fn(String) -> ServiceError + 'a {
-    move |detail| ServiceError::Iceoryx {
-        service: service.to_owned(),
-        action,
-        detail,
+impl ServiceError {
+    /// iceoryx2's error `e` of `action` (create, send, receive, …) on the service `service`,
+    /// its detail as iceoryx2 prints it (`{e:?}`). Built only once a call has failed, so the
+    /// ports that run every time step allocate nothing on success.
+    pub fn iceoryx(service: impl Into<String>, action: &'static str, e: impl Debug) -> Self {
+        Self::failed(service, action, format!("{e:?}"))
     }
+
+    /// The failure of `action` on the service `service`, described by `detail`.
+    pub fn failed(service: impl Into<String>, action: &'static str, detail: String) -> Self {
+        ServiceError::Iceoryx {
+            service: service.into(),
+            action,
+            detail,
+        }
+    }
+}
+
+fn fail<'a>(service: &'a str, action: &'static str) -> impl Fn(String) -> ServiceError + 'a {
+    move |detail| ServiceError::failed(service, action, detail)
 }
 
 /// Names of a run's services.

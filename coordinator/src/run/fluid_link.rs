@@ -18,13 +18,7 @@ pub(super) fn svc<E: std::fmt::Debug>(
     service: &'static str,
     action: &'static str,
 ) -> impl Fn(E) -> RunError {
-    move |e| {
-        RunError::Service(ServiceError::Iceoryx {
-            service: service.into(),
-            action,
-            detail: format!("{e:?}"),
-        })
-    }
+    move |e| RunError::Service(ServiceError::iceoryx(service, action, e))
 }
 
 /// The coordinator's ports that drive the fluid participant (wrapped into a

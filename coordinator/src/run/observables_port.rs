@@ -38,13 +38,7 @@ pub struct ObservablesPort<S: iceoryx2::service::Service> {
 }
 
 fn service_error(action: &'static str) -> impl Fn(String) -> RunError {
-    move |detail| {
-        RunError::Service(ServiceError::Iceoryx {
-            service: "observables".into(),
-            action,
-            detail,
-        })
-    }
+    move |detail| RunError::Service(ServiceError::failed("observables", action, detail))
 }
 
 impl<S: iceoryx2::service::Service> ObservablesPort<S> {

@@ -57,11 +57,11 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> Participant<S, M> {
     /// Wakes the participant (after publishing something for it).
     pub fn wake(&self) -> Result<(), RunError> {
         self.wake.notify().map_err(|e| {
-            RunError::Service(ServiceError::Iceoryx {
-                service: format!("{} wake-up", self.peer.name()),
-                action: "notify",
-                detail: format!("{e:?}"),
-            })
+            RunError::Service(ServiceError::iceoryx(
+                format!("{} wake-up", self.peer.name()),
+                "notify",
+                e,
+            ))
         })?;
         Ok(())
     }
@@ -77,11 +77,11 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> Participant<S, M> {
             sequence: self.sequence,
         };
         self.command.send_copy(cmd).map_err(|e| {
-            RunError::Service(ServiceError::Iceoryx {
-                service: format!("{} command", self.peer.name()),
-                action: "send",
-                detail: format!("{e:?}"),
-            })
+            RunError::Service(ServiceError::iceoryx(
+                format!("{} command", self.peer.name()),
+                "send",
+                e,
+            ))
         })?;
         self.wake()?;
         let (state, seq) = match action {
@@ -181,12 +181,7 @@ pub fn wait_all<S: iceoryx2::service::Service>(
         for p in parts.iter_mut() {
             p.check(limit)?;
         }
-        protocol::participant::wait_for_wake(wake, POLL).map_err(|e| {
-            RunError::Service(ServiceError::Iceoryx {
-                service: "coordinator/wake".into(),
-                action: "wait",
-                detail: format!("{e:?}"),
-            })
-        })?;
+        protocol::participant::wait_for_wake(wake, POLL)
+            .map_err(|e| RunError::Service(ServiceError::iceoryx("coordinator/wake", "wait", e)))?;
     }
 }

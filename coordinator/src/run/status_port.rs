@@ -45,13 +45,10 @@ impl<S: iceoryx2::service::Service, M: StatusMessage> StatusPort<S, M> {
     /// The next report, if one is waiting. A `Failed` report or a bad header is an error that
     /// names `peer`.
     pub fn poll(&mut self, peer: &Peer) -> Result<Option<Report<M>>, RunError> {
-        let Some(sample) = self.subscriber.receive().map_err(|e| {
-            RunError::Service(ServiceError::Iceoryx {
-                service: self.service.into(),
-                action: "receive",
-                detail: format!("{e:?}"),
-            })
-        })?
+        let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| RunError::Service(ServiceError::iceoryx(self.service, "receive", e)))?
         else {
             return Ok(None);
         };

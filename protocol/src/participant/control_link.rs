@@ -48,10 +48,12 @@ fn port_error<E: Debug>(
     port: &'static str,
     action: &'static str,
 ) -> impl FnOnce(E) -> ServiceError {
-    move |e| ServiceError::Iceoryx {
-        service: format!("{}/{port}", role.unwrap_or("coordinator")),
-        action,
-        detail: format!("{e:?}"),
+    move |e| {
+        ServiceError::iceoryx(
+            format!("{}/{port}", role.unwrap_or("coordinator")),
+            action,
+            e,
+        )
     }
 }
 
