@@ -15,15 +15,28 @@ pub fn one_test_at_a_time() -> MutexGuard<'static, ()> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// The workspace's `.venv/bin/python3` (which `make test` fills with scripts/python-env.sh) when
+/// it exists, else `python3` on PATH: the same choice as the tests crate's `find_python`, so
+/// that a plain `cargo test` in a checkout with `.venv` runs the checks too.
+fn python3() -> std::path::PathBuf {
+    let venv = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python3");
+    if venv.is_file() {
+        venv
+    } else {
+        "python3".into()
+    }
+}
+
 /// Runs `python3 -c script args…` — a check of our output by a reader we did not write (h5py,
 /// VTK's XDMF reader) — and fails the test with the script's output when it fails. When
 /// `python3 -c "import {imports}"` fails (no python3, or the modules are missing: `make test`
 /// installs them into `.venv` with scripts/python-env.sh), it prints that `test` is skipped and
-/// returns false; true when the check ran and passed.
+/// returns false; true when the check ran and passed. python3 is [`python3`]'s.
 pub fn python_check(test: &str, imports: &str, script: &str, args: &[&std::ffi::OsStr]) -> bool {
     use coordinator::run::peer::command_without_inherited_descriptors;
     use std::process::Stdio;
-    let importable = command_without_inherited_descriptors("python3")
+    let python = python3();
+    let importable = command_without_inherited_descriptors(&python)
         .args(["-c", &format!("import {imports}")])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -33,11 +46,11 @@ pub fn python_check(test: &str, imports: &str, script: &str, args: &[&std::ffi::
         println!("skipping {test}: python3 with {imports} is not available");
         return false;
     }
-    let out = command_without_inherited_descriptors("python3")
+    let out = command_without_inherited_descriptors(&python)
         .args(["-c", script])
         .args(args)
         .output()
-        .expect("run python3");
+        .unwrap_or_else(|e| panic!("{test}: cannot run {}: {e}", python.display()));
     assert!(
         out.status.success(),
         "{test}: the python check failed:\n{}\n{}",
