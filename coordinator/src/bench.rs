@@ -61,19 +61,8 @@ pub struct FluidBench {
 
 /// The paper channel with a D/d = 1.25 constriction (D = 10, blocks z ∈ [100, 150)).
 pub fn paper_channel() -> Lattice {
-    let (w, h, l) = (50, 15, 300);
-    let mut lattice = Lattice::open_box(w, h, l, [false, false, true]);
-    let blocks = ConstrictionBlocks::new(w, 100, 50, 10);
-    let [low_x, high_x] = blocks.x_ranges();
-    for z in blocks.z_range() {
-        for y in 0..h {
-            for x in low_x.clone().chain(high_x.clone()) {
-                let i = lattice.index(x, y, z);
-                lattice.solid[i] = true;
-            }
-        }
-    }
-    lattice
+    Lattice::open_box(50, 15, 300, [false, false, true])
+        .with_constriction(&ConstrictionBlocks::new(50, 100, 50, 10))
 }
 
 /// Runs the benchmark: `repeats` timed batches of `steps` steps per configuration.
@@ -187,4 +176,18 @@ pub fn format_fluid_bench(b: &FluidBench) -> String {
     }
     out.push_str("  (± is half the spread (max − min)/2 over the repeats; LBM and copy batches are interleaved)\n");
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bench_channel_is_the_paper_scenes_lattice() {
+        let scene = protocol::scene::paper_scene(38, 1.25, 0.1, 1, 10).unwrap();
+        let paper = Lattice::from_scene(&scene);
+        let bench = paper_channel();
+        assert_eq!(bench.solid, paper.solid);
+        assert_eq!(bench.solid.iter().filter(|&&s| s).count(), 40 * 15 * 50);
+    }
 }

@@ -66,6 +66,22 @@ impl Lattice {
         self
     }
 
+    /// The same lattice with the constriction's solid nodes `blocks` marked solid over the full
+    /// height (x in [`ConstrictionBlocks::x_ranges`], z in [`ConstrictionBlocks::z_range`]);
+    /// `blocks.channel_width` must be `nx` and the blocks must lie within `nz`.
+    pub fn with_constriction(mut self, blocks: &ConstrictionBlocks) -> Lattice {
+        let [low_x, high_x] = blocks.x_ranges();
+        for z in blocks.z_range() {
+            for y in 0..self.ny {
+                for x in low_x.clone().chain(high_x.clone()) {
+                    let i = self.index(x, y, z);
+                    self.solid[i] = true;
+                }
+            }
+        }
+        self
+    }
+
     /// The lattice of a validated scene: channel plus constriction blocks (opening centred in x),
     /// and the y walls' motion of `geometry.moving_walls` with ρ₀ = `fluid.density`.
     pub fn from_scene(scene: &Scene) -> Lattice {
@@ -77,15 +93,7 @@ impl Lattice {
         ];
         let mut lattice = Lattice::open_box(g.width, g.height, g.length, periodic);
         if let Ok(Some(blocks)) = ConstrictionBlocks::of_scene(scene) {
-            let [low_x, high_x] = blocks.x_ranges();
-            for z in blocks.z_range() {
-                for y in 0..g.height {
-                    for x in low_x.clone().chain(high_x.clone()) {
-                        let i = lattice.index(x, y, z);
-                        lattice.solid[i] = true;
-                    }
-                }
-            }
+            lattice = lattice.with_constriction(&blocks);
         }
         lattice.moving_walls = g.moving_walls.as_ref().map(|m| WallMotion {
             y_min: m.y_min,
