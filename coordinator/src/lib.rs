@@ -8,6 +8,7 @@ pub mod bench_observer;
 pub mod check;
 pub mod clog;
 pub mod decide;
+pub mod diagram;
 pub mod live;
 pub mod output;
 pub mod plot;

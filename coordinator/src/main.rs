@@ -153,6 +153,18 @@ enum Cmd {
         #[arg(long, default_value_t = 4)]
         moments: usize,
     },
+    /// The results of many runs together, as the paper reports them: state-diagram.png (the
+    /// clog state over D/d and Ca), evacuation-time.png (T_evac against D/d and Ca, fitted power
+    /// laws beside the paper's exponents), escapee-curves.png (every N(t)) and diagram.csv;
+    /// prints the table of runs and the fits.
+    Diagram {
+        /// The runs' results.h5 files, or the output directories that hold them.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+        /// Directory for the figures and the table.
+        #[arg(long, default_value = "out/diagram")]
+        out: PathBuf,
+    },
     /// Replay the clog criterion (docs/CLOGGING.md) on the records of a results file — also of
     /// a running simulation — with the scene's criterion or another window, progress threshold
     /// or set of watched capsules; prints the state each would have decided, and when.
@@ -656,6 +668,17 @@ fn dispatch(cli: Cli) -> Result<()> {
             entrance_depth,
             clock,
         ),
+        Cmd::Diagram { results, out } => {
+            let diagram = coordinator::diagram::draw_diagram(&results, &out)?;
+            print!("{}", diagram.summary());
+            for note in &diagram.notes {
+                println!("note: {note}");
+            }
+            for file in &diagram.written {
+                println!("{}", file.display());
+            }
+            Ok(())
+        }
         Cmd::Plot {
             results,
             out,

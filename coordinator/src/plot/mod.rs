@@ -24,9 +24,9 @@ pub mod top_view;
 /// File name of the results file inside a run's output directory.
 const RESULTS_NAME: &str = "results.h5";
 /// Font family of every figure (registered by `register_embedded_font`).
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 /// Colours given to capsules by id, cycling (Tableau 10).
-const PALETTE: [RGBColor; 10] = [
+pub(crate) const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -196,12 +196,7 @@ pub fn plot_results(
 ) -> Result<Vec<PathBuf>, PlotError> {
     let path = results_path(results)?;
     let file = read::Results::open(&path)?;
-    std::fs::create_dir_all(out_dir).map_err(|source| PlotError::Io {
-        path: out_dir.to_path_buf(),
-        what: "creating the output directory".into(),
-        source,
-    })?;
-    crate::report::plot::register_embedded_font().map_err(|e| PlotError::Font(e.to_string()))?;
+    prepare_figures_dir(out_dir)?;
     let escapees_png = out_dir.join(escapees::FILE_NAME);
     let top_view_png = out_dir.join(top_view::FILE_NAME);
     let outcomes = [
@@ -235,8 +230,19 @@ pub fn plot_results(
     Ok(written)
 }
 
+/// Creates `out_dir` (and its parents) for figures and registers the embedded font they are
+/// drawn in.
+pub(crate) fn prepare_figures_dir(out_dir: &Path) -> Result<(), PlotError> {
+    std::fs::create_dir_all(out_dir).map_err(|source| PlotError::Io {
+        path: out_dir.to_path_buf(),
+        what: "creating the output directory".into(),
+        source,
+    })?;
+    crate::report::plot::register_embedded_font().map_err(|e| PlotError::Font(e.to_string()))
+}
+
 /// Maps a plotters error to [`PlotError::Draw`] for the PNG `path`.
-fn draw_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
+pub(crate) fn draw_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
     move |e| PlotError::Draw {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -251,7 +257,7 @@ fn darker(c: RGBColor, factor: f64) -> RGBColor {
 
 /// A time or step for an axis tick or a label: whole numbers in full up to 10⁶, else
 /// scientific with three significant digits.
-fn format_time(t: f64) -> String {
+pub(crate) fn format_time(t: f64) -> String {
     if t.abs() < 1e6 && t.fract() == 0.0 {
         format!("{t:.0}")
     } else if t.abs() < 1e6 {
