@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use super::point::RunPoint;
+use super::point::{RunPoint, RunState};
 use super::scaling::Series;
 
 /// File name of the CSV table.
@@ -61,7 +61,7 @@ pub fn summary(runs: &[RunPoint], series: &[&Series]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<44} {:>5} {:>7} {:>5} {:>4} {:>6} {:<10} {:>9} {:>10} {:>11}",
+        "{:<44} {:>5} {:>7} {:>5} {:>4} {:>6} {:<12} {:>9} {:>10} {:>11}",
         "scene", "D/d", "Ca", "seed", "μ", "ε̄", "state", "N", "T_evac", "last step"
     );
     for r in runs {
@@ -69,16 +69,21 @@ pub fn summary(runs: &[RunPoint], series: &[&Series]) -> String {
         let t_evac = r
             .t_evac
             .map_or_else(|| "—".to_owned(), |t| format!("{t:.0}"));
+        // An undecided run by what it is doing: running, interrupted, failed, …
+        let state = match r.state {
+            RunState::Undecided => r.state_label.as_str(),
+            decided => decided.name(),
+        };
         let _ = writeln!(
             out,
-            "{:<44} {:>5} {:>7} {:>5} {:>4} {:>6.0e} {:<10} {:>9} {:>10} {:>11}",
+            "{:<44} {:>5} {:>7} {:>5} {:>4} {:>6.0e} {:<12} {:>9} {:>10} {:>11}",
             r.name,
             r.width_ratio,
             r.capillary_number,
             seed,
             r.friction,
             r.repulsion,
-            r.state.name(),
+            state,
             format!("{}/{}", r.escaped, r.capsules),
             t_evac,
             r.last_step
