@@ -37,10 +37,7 @@ fn paper_line(series: &Series, x_lo: f64, x_hi: f64) -> [(f64, f64); 2] {
     let n = series.points.len() as f64;
     let gx = (series.points.iter().map(|p| p.0.ln()).sum::<f64>() / n).exp();
     let gy = (series.points.iter().map(|p| p.1.ln()).sum::<f64>() / n).exp();
-    let b = match series.knob {
-        Knob::WidthRatio => -series.knob.paper_exponent(),
-        Knob::CapillaryNumber => series.knob.paper_exponent(),
-    };
+    let b = series.knob.convention_sign() * series.knob.paper_exponent();
     let y = |x: f64| gy * (x / gx).powf(b);
     [(x_lo, y(x_lo)), (x_hi, y(x_hi))]
 }

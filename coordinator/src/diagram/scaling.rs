@@ -40,13 +40,20 @@ impl Knob {
         }
     }
 
-    /// The exponent of a power law fitted against the knob, in that convention: the fit is of
-    /// T against D/d, so α = −b; against Ca, β = b.
-    pub fn exponent(self, fit: &PowerLaw) -> f64 {
+    /// The sign between a slope b of T_evac against the knob (the fit's convention) and the
+    /// paper's exponent: against D/d the paper writes (d/D)^α, so α = −b; against Ca, β = b.
+    /// The map is its own inverse.
+    pub fn convention_sign(self) -> f64 {
         match self {
-            Knob::WidthRatio => -fit.exponent,
-            Knob::CapillaryNumber => fit.exponent,
+            Knob::WidthRatio => -1.0,
+            Knob::CapillaryNumber => 1.0,
         }
+    }
+
+    /// The exponent of a power law fitted against the knob, in the paper's convention
+    /// ([`Knob::convention_sign`]).
+    pub fn exponent(self, fit: &PowerLaw) -> f64 {
+        self.convention_sign() * fit.exponent
     }
 
     /// The law as written in the paper, e.g. "T_evac ∝ (d/D)^0.827".
@@ -80,7 +87,7 @@ impl Series {
 
 /// `true` when a and b agree to 1 part in 10⁹ (knobs written in scene files, or derived from
 /// them the same way).
-fn same(a: f64, b: f64) -> bool {
+pub(super) fn same(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * a.abs().max(b.abs())
 }
 

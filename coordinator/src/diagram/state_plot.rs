@@ -7,6 +7,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use super::point::{RunPoint, RunState};
+use super::scaling::same;
 use crate::plot::{FONT, PlotError, draw_err};
 
 /// File name of the figure.
@@ -49,8 +50,7 @@ pub fn log_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// and Ca are stacked in a column, in input order, centred on the point.
 pub fn spread(runs: &[RunPoint]) -> Vec<i32> {
     let same = |a: &RunPoint, b: &RunPoint| {
-        (a.width_ratio - b.width_ratio).abs() < 1e-9
-            && (a.capillary_number / b.capillary_number - 1.0).abs() < 1e-9
+        same(a.width_ratio, b.width_ratio) && same(a.capillary_number, b.capillary_number)
     };
     runs.iter()
         .enumerate()
@@ -80,6 +80,26 @@ impl Shape {
         } else {
             Shape::Circle
         }
+    }
+}
+
+/// Draws a marker of `shape` on `area`, its centre `dy` pixels below `at` (the same marker in
+/// the chart, at a run's (D/d, Ca), and in the legend, at a pixel).
+fn draw_marker<DB: DrawingBackend, CT: CoordTranslate>(
+    area: &DrawingArea<DB, CT>,
+    at: CT::From,
+    dy: i32,
+    shape: Shape,
+    style: ShapeStyle,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    CT::From: Clone,
+{
+    let at = EmptyElement::at(at);
+    match shape {
+        Shape::Triangle => area.draw(&(at + TriangleMarker::new((0, dy), 10, style))),
+        Shape::Square => area.draw(&(at + Rectangle::new([(-8, dy - 8), (8, dy + 8)], style))),
+        Shape::Circle => area.draw(&(at + Circle::new((0, dy), 9, style))),
     }
 }
 
@@ -129,29 +149,25 @@ pub fn plot_state_diagram(runs: &[RunPoint], png: &Path) -> Result<(), PlotError
     let legend_font: TextStyle = (FONT, 15).into();
     let mut x = 30;
     let y = 82;
-    for (label, state, friction) in [
-        ("evacuated", RunState::Evacuated, false),
-        ("clogged", RunState::Clogged, false),
-        ("undecided", RunState::Undecided, false),
+    for (label, shape, style) in [
+        (
+            "evacuated",
+            Shape::Circle,
+            marker_style(RunState::Evacuated),
+        ),
+        ("clogged", Shape::Square, marker_style(RunState::Clogged)),
+        (
+            "undecided",
+            Shape::Circle,
+            marker_style(RunState::Undecided),
+        ),
         (
             "triangle: with contact friction (beyond the paper)",
-            RunState::Undecided,
-            true,
+            Shape::Triangle,
+            BLACK.filled(),
         ),
     ] {
-        let style = if friction {
-            BLACK.filled()
-        } else {
-            marker_style(state)
-        };
-        let drawn = if friction {
-            header.draw(&TriangleMarker::new((x, y), 10, style))
-        } else if state == RunState::Clogged {
-            header.draw(&Rectangle::new([(x - 8, y - 8), (x + 8, y + 8)], style))
-        } else {
-            header.draw(&Circle::new((x, y), 9, style))
-        };
-        drawn.map_err(|e| err(&e))?;
+        draw_marker(&header, (x, y), 0, shape, style).map_err(|e| err(&e))?;
         header
             .draw(&Text::new(label, (x + 16, y - 9), legend_font.clone()))
             .map_err(|e| err(&e))?;
@@ -187,15 +203,13 @@ pub fn plot_state_diagram(runs: &[RunPoint], png: &Path) -> Result<(), PlotError
     let label_font = (FONT, 13).into_font();
     for (run, &dy) in runs.iter().zip(&offsets) {
         let point = (run.width_ratio, run.capillary_number);
-        let style = marker_style(run.state);
-        let at = EmptyElement::at(point);
-        match Shape::of(run) {
-            Shape::Triangle => chart.draw_series([at + TriangleMarker::new((0, dy), 10, style)]),
-            Shape::Square => {
-                chart.draw_series([at + Rectangle::new([(-8, dy - 8), (8, dy + 8)], style)])
-            }
-            Shape::Circle => chart.draw_series([at + Circle::new((0, dy), 9, style)]),
-        }
+        draw_marker(
+            chart.plotting_area(),
+            point,
+            dy,
+            Shape::of(run),
+            marker_style(run.state),
+        )
         .map_err(|e| err(&e))?;
         chart
             .draw_series([EmptyElement::at(point)

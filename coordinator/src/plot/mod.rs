@@ -257,7 +257,7 @@ fn darker(c: RGBColor, factor: f64) -> RGBColor {
 
 /// A time or step for an axis tick or a label: whole numbers in full up to 10⁶, else
 /// scientific with three significant digits.
-pub(crate) fn format_time(t: f64) -> String {
+fn format_time(t: f64) -> String {
     if t.abs() < 1e6 && t.fract() == 0.0 {
         format!("{t:.0}")
     } else if t.abs() < 1e6 {
